@@ -1,0 +1,35 @@
+# The two set-up commands: `make run` and `make test`. Both build on `make install`.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PACKAGES := -e sdk/python[worker] -e registry -e gateway -e services/pointcloud_filter
+STAMP := $(VENV)/.installed
+
+.PHONY: install run test test-all lint bench clean
+
+install: $(STAMP)
+
+$(STAMP): sdk/python/pyproject.toml registry/pyproject.toml gateway/pyproject.toml \
+          services/pointcloud_filter/pyproject.toml requirements-dev.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q $(PACKAGES) -r requirements-dev.txt
+	touch $(STAMP)
+
+# Start the embedded platform in the background (if it is not running), make one demo
+# call and print its result. Stop it with `.venv/bin/brass down`.
+run: install
+	$(PY) examples/quickstart.py
+
+test: install
+	$(PY) -m pytest
+
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+
+bench: install
+	$(PY) bench/gateway.py
+
+clean:
+	rm -rf $(VENV) build dist *.egg-info */*.egg-info

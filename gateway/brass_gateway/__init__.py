@@ -1,0 +1,1 @@
+"""Brass gateway: the HTTP front door of the platform (data plane)."""

@@ -1,0 +1,130 @@
+"""The gateway's side of the broker: requests go onto service streams in batches, and one
+dispatcher per gateway process reads this gateway's reply stream and wakes the waiting
+calls (DESIGN.md, "One call, end to end")."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from brass import _keys
+from brass._exceptions import DeadlineExceeded, ServiceUnavailable
+
+log = logging.getLogger("brass.gateway.broker")
+LIVENESS_WINDOW_MS = 3000
+LIVENESS_CACHE_S = 0.5
+
+
+@dataclass
+class Reply:
+    status: int
+    body: bytes | None
+    body_ref: str | None
+
+
+class Broker:
+    def __init__(self, redis: Any, gateway_id: str) -> None:
+        self.redis = redis
+        self.reply_stream = _keys.replies(gateway_id)
+        self.waiting: dict[str, asyncio.Future[Reply]] = {}
+        self._outbox: list[tuple[str, dict[str, Any], asyncio.Future[None]]] = []
+        self._flush_task: asyncio.Task[None] | None = None
+        self._dispatcher: asyncio.Task[None] | None = None
+        self._live: dict[str, float] = {}
+        self.in_flight: dict[str, int] = {}
+
+    async def start(self) -> None:
+        self._dispatcher = asyncio.create_task(self._dispatch())
+
+    async def stop(self) -> None:
+        if self._dispatcher:
+            self._dispatcher.cancel()
+        await self.redis.delete(self.reply_stream)
+
+    # -- sending
+    async def enqueue(self, service: str, fields: dict[str, Any]) -> None:
+        """Append a request to ``service``'s stream; calls arriving together share one
+        pipeline round trip."""
+        done: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._outbox.append((_keys.stream(service), fields, done))
+        if self._flush_task is None or self._flush_task.done():
+            self._flush_task = asyncio.create_task(self._flush())
+        await done
+
+    async def _flush(self) -> None:
+        await asyncio.sleep(0)  # let the other requests of this loop iteration join
+        batch, self._outbox = self._outbox, []
+        pipe = self.redis.pipeline(transaction=False)
+        for stream, fields, _ in batch:
+            pipe.xadd(stream, fields)
+        try:
+            await pipe.execute()
+        except Exception as exc:
+            for _, _, done in batch:
+                done.set_exception(exc) if not done.done() else None
+            return
+        for _, _, done in batch:
+            if not done.done():
+                done.set_result(None)
+        if self._outbox:
+            self._flush_task = asyncio.create_task(self._flush())
+
+    async def call(self, service: str, request_id: str, fields: dict[str, Any],
+                   timeout_s: float) -> Reply:
+        """Send a request and wait for its reply (DeadlineExceeded after ``timeout_s``)."""
+        future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
+        self.waiting[request_id] = future
+        self.in_flight[service] = self.in_flight.get(service, 0) + 1
+        try:
+            await self.enqueue(service, {**fields, _keys.F_REPLY_TO: self.reply_stream})
+            return await asyncio.wait_for(future, timeout_s)
+        except asyncio.TimeoutError:
+            raise DeadlineExceeded(f"{service}: no reply within {timeout_s:g} s (request "
+                                   f"{request_id}); raise the timeout or scale the service",
+                                   request_id=request_id) from None
+        finally:
+            self.waiting.pop(request_id, None)
+            self.in_flight[service] -= 1
+
+    # -- receiving
+    async def _dispatch(self) -> None:
+        last = "$"
+        while True:
+            try:
+                result = await self.redis.xread({self.reply_stream: last}, count=1000,
+                                                block=1000)
+            except asyncio.CancelledError:
+                raise
+            except Exception:
+                log.warning("reading replies failed; retrying", exc_info=True)
+                await asyncio.sleep(0.2)
+                continue
+            for _, entries in result or []:
+                for entry_id, fields in entries:
+                    last = entry_id
+                    self._deliver(fields)
+
+    def _deliver(self, fields: dict[bytes, bytes]) -> None:
+        rid = fields[b"id"].decode()
+        future = self.waiting.get(rid)
+        if future is None or future.done():
+            return  # the caller gave up (504) before the reply came
+        ref = fields.get(b"body_ref") or b""
+        future.set_result(Reply(int(fields[b"status"]), fields.get(b"body") or None,
+                                ref.decode() or None))
+
+    # -- liveness
+    async def require_live_worker(self, service: str) -> None:
+        """503 with Retry-After when no worker of ``service`` sent a heartbeat lately."""
+        now = time.monotonic()
+        if self._live.get(service, 0.0) > now:
+            return
+        since = time.time() * 1000 - LIVENESS_WINDOW_MS
+        if await self.redis.zcount(_keys.workers(service), since, "+inf") > 0:
+            self._live[service] = now + LIVENESS_CACHE_S
+            return
+        raise ServiceUnavailable(f"{service} has no live worker; start one (brass_load_service"
+                                 " --replicas N) or retry shortly", retry_after=1)

@@ -1,0 +1,237 @@
+"""``POST /v1/services/{ns}/{name}/{version}/{method}``: one call through the gateway.
+
+Decode (400), authorize (401/403), resolve the version (404 listing what exists), validate
+every input against its declared type (422 naming it), resolve the data mapping, hand the
+request to the broker (503 without live workers, 504 past the deadline), and answer in the
+encoding the client asked for.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import secrets
+import time
+from typing import Any
+
+from fastapi import Request, Response
+
+from brass import _keys
+from brass._codec import Encoding, decode, decode_binary, encode, encode_binary
+from brass._exceptions import BadRequest, NotFound, PayloadTooLarge, ValidationError
+from brass._manifest import MethodManifest, ServiceManifest
+from brass._payloads import INLINE_LIMIT
+from brass._references import DatasetRef, ServiceRef
+from brass_registry.identity import Action, Identity, authorize
+
+from .broker import Reply
+from .state import GatewayState, type_of
+
+log = logging.getLogger("brass.gateway")
+BODY_KEYS = {"inputs", "data_mapping", "timeout_s"}
+
+
+def request_id(request: Request) -> str:
+    given = request.headers.get("x-request-id", "")
+    return given if 8 <= len(given) <= 64 and given.isalnum() else secrets.token_hex(12)
+
+
+def reply_encoding(request: Request, sent: Encoding) -> Encoding:
+    accept = request.headers.get("accept", "")
+    if "msgpack" in accept:
+        return Encoding.BINARY
+    if "json" in accept:
+        return Encoding.VERBOSE
+    return sent
+
+
+async def read_body(request: Request, limit: int) -> bytes:
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise PayloadTooLarge(f"request body of {int(declared)} bytes is over the limit of "
+                              f"{limit} bytes")
+    chunks, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise PayloadTooLarge(f"request body is over the limit of {limit} bytes")
+        chunks.append(chunk)
+    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
+
+
+def find_method(manifest: ServiceManifest, method: str) -> MethodManifest:
+    found = manifest.method(method)
+    if found is None:
+        names = [m.name for m in manifest.methods]
+        raise NotFound(f"{manifest.qualified_name}@{manifest.version} has no method "
+                       f"{method!r}; methods: {names}", methods=names)
+    return found
+
+
+def check_inputs(method: MethodManifest, inputs: Any) -> None:
+    """Every declared input present, nothing else, each of its declared type."""
+    if not isinstance(inputs, dict):
+        raise ValidationError(f"'inputs' must be an object of input name -> value, got "
+                              f"{type(inputs).__name__}")
+    names = [p.name for p in method.inputs]
+    unknown = sorted(set(inputs) - set(names))
+    if unknown:
+        raise ValidationError(f"method {method.name!r}: unknown input(s) {unknown}; it takes "
+                              f"{names}")
+    for param in method.inputs:
+        if param.name not in inputs:
+            raise ValidationError(f"method {method.name!r}: missing input {param.name!r} "
+                                  f"({param.type})")
+        type_of(param.type).from_wire(inputs[param.name], f"input {param.name!r}")
+
+
+def parse_body(body: bytes, encoding: Encoding) -> dict[str, Any]:
+    if not body:
+        return {"inputs": {}}
+    tree = decode(body, encoding)
+    if not isinstance(tree, dict):
+        raise BadRequest(f"request body must be an object with keys {sorted(BODY_KEYS)}, got "
+                         f"{type(tree).__name__}")
+    unknown = sorted(set(tree) - BODY_KEYS)
+    if unknown:
+        raise BadRequest(f"request body has unknown key(s) {unknown}; expected "
+                         f"{sorted(BODY_KEYS)}")
+    return tree
+
+
+def resolve_mapping(state: GatewayState, manifest: ServiceManifest, mapping: Any,
+                    identity: Identity) -> dict[str, dict[str, Any]]:
+    """Each mapped resource as a pinned dataset version; 422 for resources the service does
+    not declare, 404 for unknown datasets."""
+    if mapping is None:
+        mapping = {}
+    if not isinstance(mapping, dict) or not all(isinstance(v, str) for v in mapping.values()):
+        raise ValidationError("'data_mapping' must map resource names to dataset references "
+                              "such as 'YCB/kitchen@3'")
+    declared = {r.name: r for r in manifest.data_resources}
+    unknown = sorted(set(mapping) - set(declared))
+    if unknown:
+        raise ValidationError(f"data_mapping names resource(s) {unknown} that "
+                              f"{manifest.qualified_name} does not declare; it declares "
+                              f"{sorted(declared)}")
+    resolved = {}
+    for name, target in mapping.items():
+        ref = DatasetRef.parse(target)
+        writable = declared[name].writable
+        authorize(identity, Action.DATASET_WRITE if writable else Action.DATASET_READ, str(ref))
+        version = state.datasets.resolve(ref)
+        resolved[name] = {"dataset": version.qualified_name, "version": version.version,
+                          "writable": writable}
+    return resolved
+
+
+async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
+                      version: str, method: str) -> Response:
+    started = time.perf_counter()
+    rid = request_id(request)
+    labels = (f"{ns}/{name}", version, method)
+    status = 500
+    try:
+        response = await _call(state, request, rid, ns, name, version, method)
+        status = response.status_code
+        labels = (f"{ns}/{name}", response.headers.get("x-brass-version", version), method)
+        return response
+    except Exception as exc:
+        status = getattr(exc, "status", 500)
+        raise
+    finally:
+        elapsed = time.perf_counter() - started
+        state.metrics.observe(*labels, status, elapsed)
+        log.info("call", extra={"request_id": rid, "service": labels[0], "version": labels[1],
+                                "method": method, "status": status,
+                                "duration_ms": round(elapsed * 1000, 3)})
+
+
+async def _call(state: GatewayState, request: Request, rid: str, ns: str, name: str,
+                version: str, method: str) -> Response:
+    identity = await state.identify(request.headers.get("authorization"))
+    ref = ServiceRef.parse(f"{ns}/{name}@{version}")
+    authorize(identity, Action.CALL, ref.qualified_name)
+    assert identity is not None
+    manifest = await state.catalog.resolve(ref)
+    spec = find_method(manifest, method)
+    mode = request.query_params.get("mode", "sync")
+    if mode not in ("sync", "job"):
+        raise BadRequest(f"mode {mode!r}: expected 'sync' or 'job'")
+    sent = Encoding.from_content_type(request.headers.get("content-type"))
+    answer = reply_encoding(request, sent)
+    body = await read_body(request, state.settings.max_body_bytes)
+    tree = parse_body(body, sent)
+    inputs = tree.get("inputs", {})
+    check_inputs(spec, inputs)
+    mapping = resolve_mapping(state, manifest, tree.get("data_mapping"), identity)
+    timeout_s = _timeout(state, request, tree)
+    service = f"{manifest.qualified_name}@{manifest.version}"
+    await state.broker.require_live_worker(service)
+    # A binary body is forwarded as it came: the worker decodes the same bytes in place.
+    forward = body if sent is Encoding.BINARY else encode_binary({"inputs": inputs})
+    fields = {_keys.F_ID: rid, _keys.F_METHOD: method, _keys.F_MAPPING: json.dumps(mapping),
+              _keys.F_IDENTITY: identity.name,
+              _keys.F_DEADLINE: int((time.time() + timeout_s) * 1000)}
+    if len(forward) > INLINE_LIMIT:
+        fields[_keys.F_BODY_REF] = state.payloads.put(forward)
+    else:
+        fields[_keys.F_BODY] = forward
+    headers = {"x-request-id": rid, "x-brass-version": manifest.version}
+    if mode == "job":
+        return await _submit_job(state, service, spec.name, rid, fields, identity, headers,
+                                 answer)
+    reply = await state.broker.call(service, rid, fields, timeout_s)
+    return _reply_response(state, reply, answer, headers)
+
+
+def _timeout(state: GatewayState, request: Request, tree: dict[str, Any]) -> float:
+    raw = request.headers.get("x-brass-timeout") or tree.get("timeout_s")
+    if raw is None:
+        return state.settings.default_timeout_s
+    try:
+        value = float(raw)
+    except (TypeError, ValueError):
+        raise BadRequest(f"timeout {raw!r}: expected seconds as a number") from None
+    if not 0 < value <= state.settings.max_timeout_s:
+        raise BadRequest(f"timeout {value:g} s: expected more than 0 and at most "
+                         f"{state.settings.max_timeout_s:g} s")
+    return value
+
+
+def _reply_response(state: GatewayState, reply: Reply, answer: Encoding,
+                    headers: dict[str, str]) -> Response:
+    body: Any = reply.body
+    if reply.body_ref:
+        mapped = state.payloads.get(reply.body_ref)
+        body = bytes(mapped)
+        state.payloads.delete(reply.body_ref)
+    if answer is Encoding.VERBOSE:
+        tree = decode_binary(body)
+        if reply.status >= 400:
+            headers.update(_error_headers(tree))
+        body = encode(tree, Encoding.VERBOSE)
+    elif reply.status >= 400:
+        headers.update(_error_headers(decode_binary(body)))
+    return Response(body, status_code=reply.status, media_type=answer.value, headers=headers)
+
+
+def _error_headers(tree: Any) -> dict[str, str]:
+    details = tree.get("error", {}).get("details", {}) if isinstance(tree, dict) else {}
+    retry = details.get("retry_after")
+    return {"retry-after": str(retry)} if retry is not None else {}
+
+
+async def _submit_job(state: GatewayState, service: str, method: str, rid: str,
+                      fields: dict[str, Any], identity: Identity, headers: dict[str, str],
+                      answer: Encoding) -> Response:
+    job_key = _keys.job(rid)
+    await state.redis.hset(job_key, mapping={
+        "state": "queued", "service": service, "method": method, "owner": identity.name,
+        "progress": "0", "message": "", "created": f"{time.time():.3f}"})
+    await state.redis.expire(job_key, _keys.JOB_TTL_S)
+    await state.broker.enqueue(service, {**fields, _keys.F_JOB: "1",
+                                         _keys.F_DEADLINE: 0})
+    tree = {"job_id": rid, "state": "queued", "url": f"/v1/jobs/{rid}"}
+    return Response(encode(tree, answer), status_code=202, media_type=answer.value,
+                    headers=headers)

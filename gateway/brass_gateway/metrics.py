@@ -1,0 +1,52 @@
+"""Prometheus metrics of one gateway process: calls, latency and errors per service,
+version and method, and the queue depth of each service version at scrape time."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+
+from prometheus_client import CollectorRegistry, Counter, Histogram
+from prometheus_client.core import GaugeMetricFamily
+from prometheus_client.registry import Collector
+
+LABELS = ("service", "version", "method")
+
+
+class GatewayMetrics:
+    def __init__(self, queue_depths: Callable[[], dict[str, tuple[int, int]]]) -> None:
+        self.registry = CollectorRegistry(auto_describe=True)
+        self.calls = Counter("brass_calls_total", "Calls answered, by status code",
+                             (*LABELS, "status"), registry=self.registry)
+        self.errors = Counter("brass_call_errors_total", "Calls answered with 4xx or 5xx",
+                              (*LABELS, "status"), registry=self.registry)
+        self.latency = Histogram("brass_call_duration_seconds", "Gateway time per call",
+                                 LABELS, registry=self.registry,
+                                 buckets=(.001, .0025, .005, .01, .025, .05, .1, .25, .5, 1,
+                                          2.5, 5, 10, 30, 60))
+        self.registry.register(_QueueCollector(queue_depths))
+
+    def observe(self, service: str, version: str, method: str, status: int,
+                seconds: float) -> None:
+        self.calls.labels(service, version, method, str(status)).inc()
+        if status >= 400:
+            self.errors.labels(service, version, method, str(status)).inc()
+        self.latency.labels(service, version, method).observe(seconds)
+
+
+class _QueueCollector(Collector):
+    def __init__(self, depths: Callable[[], dict[str, tuple[int, int]]]) -> None:
+        self.depths = depths
+
+    def collect(self) -> Iterable[GaugeMetricFamily]:
+        waiting = GaugeMetricFamily("brass_queue_in_flight",
+                                    "Calls this gateway sent and awaits, per service version",
+                                    labels=("service", "version"))
+        pending = GaugeMetricFamily("brass_queue_pending",
+                                    "Entries delivered to workers and not yet acknowledged",
+                                    labels=("service", "version"))
+        for service, (in_flight, unacked) in sorted(self.depths().items()):
+            name, _, version = service.partition("@")
+            waiting.add_metric((name, version), in_flight)
+            pending.add_metric((name, version), unacked)
+        yield waiting
+        yield pending

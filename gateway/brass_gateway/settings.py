@@ -1,0 +1,37 @@
+"""Gateway settings, read once from the environment."""
+
+from __future__ import annotations
+
+import os
+import secrets
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from brass._config import BrassHome
+
+
+@dataclass(frozen=True)
+class GatewaySettings:
+    redis_url: str
+    home: Path
+    payload_dir: Path | None = None          # None: large payloads through Redis
+    max_body_bytes: int = 256 * 1024 * 1024
+    default_timeout_s: float = 60.0
+    max_timeout_s: float = 3600.0
+    allow_anonymous: bool = False
+    gateway_id: str = field(default_factory=lambda: f"gw-{os.getpid()}-{secrets.token_hex(3)}")
+
+    @classmethod
+    def from_env(cls, **overrides: object) -> GatewaySettings:
+        home = BrassHome.from_env().root
+        values: dict[str, object] = {
+            "redis_url": os.environ.get("BRASS_REDIS_URL", "redis://127.0.0.1:6379/0"),
+            "home": home,
+            "max_body_bytes": int(os.environ.get("BRASS_MAX_BODY_BYTES", 256 * 1024 * 1024)),
+            "default_timeout_s": float(os.environ.get("BRASS_DEFAULT_TIMEOUT_S", 60)),
+            "allow_anonymous": os.environ.get("BRASS_ALLOW_ANONYMOUS", "") == "1",
+        }
+        if os.environ.get("BRASS_PAYLOAD_DIR"):
+            values["payload_dir"] = Path(os.environ["BRASS_PAYLOAD_DIR"])
+        values.update(overrides)
+        return cls(**values)  # type: ignore[arg-type]

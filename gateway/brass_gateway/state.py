@@ -1,0 +1,51 @@
+"""What one gateway process holds while it runs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+from brass._payloads import FilePayloadStore, PayloadStore
+from brass._types import TypeSpec, parse_type_name
+from brass_registry.catalog import CachedCatalog
+from brass_registry.datasets import FilesystemDatasetStore
+from brass_registry.identity import ANONYMOUS, Identity, TokenStore
+
+from .broker import Broker
+from .metrics import GatewayMetrics
+from .settings import GatewaySettings
+
+
+@dataclass
+class GatewayState:
+    settings: GatewaySettings
+    redis: Any
+    catalog: CachedCatalog
+    broker: Broker
+    payloads: PayloadStore
+    tokens: TokenStore
+    datasets: FilesystemDatasetStore
+    metrics: GatewayMetrics
+
+    async def identify(self, authorization: str | None) -> Identity | None:
+        token = None
+        if authorization and authorization.lower().startswith("bearer "):
+            token = authorization[7:].strip()
+        identity = await self.tokens.identify(token)
+        if identity is None and self.settings.allow_anonymous and not token:
+            return ANONYMOUS
+        return identity
+
+
+@lru_cache(maxsize=1024)
+def type_of(name: str) -> TypeSpec:
+    return parse_type_name(name)
+
+
+def make_payload_store(settings: GatewaySettings, redis_sync: Any) -> PayloadStore:
+    if settings.payload_dir is not None:
+        return FilePayloadStore(settings.payload_dir)
+    from brass._payloads import RedisPayloadStore
+
+    return RedisPayloadStore(redis_sync)

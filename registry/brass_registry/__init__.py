@@ -1,0 +1,1 @@
+"""Brass registry: the control plane (catalog, datasets, identities, runtimes, controller)."""

@@ -1,0 +1,133 @@
+"""The service catalog: manifests of every loaded service version, kept in Redis.
+
+Versions are immutable: loading a version again with the same manifest is a no-op, with a
+different one a 409. Loading publishes an event so gateways drop their cached view at once,
+which is what makes a new version callable immediately.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import Any
+
+from brass import _keys
+from brass._exceptions import Conflict, NotFound
+from brass._manifest import ServiceManifest
+from brass._references import LATEST, ServiceRef, Version
+
+log = logging.getLogger("brass.registry")
+
+
+class ServiceCatalog:
+    """Reads and writes manifests (``redis`` is a ``redis.asyncio.Redis``)."""
+
+    def __init__(self, redis: Any) -> None:
+        self.redis = redis
+
+    async def load(self, manifest: ServiceManifest) -> bool:
+        """Register ``manifest``; True if it is new, False if it was already loaded."""
+        key = _keys.versions(manifest.qualified_name)
+        text = manifest.to_json()
+        created = await self.redis.hsetnx(key, manifest.version, text)
+        if not created:
+            existing = ServiceManifest.from_json(await self.redis.hget(key, manifest.version))
+            if existing != manifest:
+                raise Conflict(f"{manifest.qualified_name}@{manifest.version} is already loaded"
+                               " with a different manifest; versions are immutable, load it "
+                               "as a new version")
+            return False
+        await self.redis.sadd(_keys.SERVICES, manifest.qualified_name)
+        await self.redis.publish(_keys.REGISTRY_EVENTS, f"{manifest.qualified_name}@"
+                                 f"{manifest.version}")
+        return True
+
+    async def services(self) -> list[str]:
+        return sorted(m.decode() for m in await self.redis.smembers(_keys.SERVICES))
+
+    async def manifests(self, qualified_name: str) -> dict[Version, ServiceManifest]:
+        raw = await self.redis.hgetall(_keys.versions(qualified_name))
+        return {Version.parse(v.decode()): ServiceManifest.from_json(m) for v, m in raw.items()}
+
+    async def resolve(self, ref: ServiceRef) -> ServiceManifest:
+        return resolve_in(ref, await self.manifests(ref.qualified_name), await self.services())
+
+
+def resolve_in(ref: ServiceRef, manifests: dict[Version, ServiceManifest],
+               services: list[str]) -> ServiceManifest:
+    """The manifest ``ref`` selects, or NotFound listing what exists."""
+    if not manifests:
+        raise NotFound(f"unknown service {ref.qualified_name}; services: {services[:50]}",
+                       services=services[:50])
+    version = ref.resolve(list(manifests))
+    if version is None:
+        known = [str(v) for v in sorted(manifests)]
+        raise NotFound(f"{ref.qualified_name} has no version matching {ref.selector!r}; "
+                       f"versions: {known}", versions=known)
+    return manifests[version]
+
+
+class CachedCatalog:
+    """A gateway's view of the catalog: manifests cached per service and dropped when a
+    registry event names the service (or when the event stream reconnects)."""
+
+    def __init__(self, redis: Any) -> None:
+        self.catalog = ServiceCatalog(redis)
+        self.redis = redis
+        self._manifests: dict[str, dict[Version, ServiceManifest]] = {}
+        self._services: list[str] | None = None
+        self._task: asyncio.Task[None] | None = None
+
+    async def start(self) -> None:
+        ready = asyncio.Event()
+        self._task = asyncio.create_task(self._listen(ready))
+        await asyncio.wait_for(ready.wait(), timeout=10)
+
+    async def stop(self) -> None:
+        if self._task:
+            self._task.cancel()
+
+    async def _listen(self, ready: asyncio.Event) -> None:
+        while True:
+            try:
+                pubsub = self.redis.pubsub()
+                await pubsub.subscribe(_keys.REGISTRY_EVENTS)
+                self.invalidate()
+                ready.set()
+                async for message in pubsub.listen():
+                    if message["type"] == "message":
+                        self.invalidate(message["data"].decode().split("@")[0])
+            except asyncio.CancelledError:
+                raise
+            except Exception:
+                log.warning("registry event stream lost; reconnecting", exc_info=True)
+                self.invalidate()
+                await asyncio.sleep(0.5)
+
+    def invalidate(self, qualified_name: str | None = None) -> None:
+        self._services = None
+        if qualified_name is None:
+            self._manifests.clear()
+        else:
+            self._manifests.pop(qualified_name, None)
+
+    async def services(self) -> list[str]:
+        if self._services is None:
+            self._services = await self.catalog.services()
+        return self._services
+
+    async def manifests(self, qualified_name: str) -> dict[Version, ServiceManifest]:
+        cached = self._manifests.get(qualified_name)
+        if cached is None:
+            cached = await self.catalog.manifests(qualified_name)
+            if cached:  # unknown names are not cached: they may be loaded any moment
+                self._manifests[qualified_name] = cached
+        return cached
+
+    async def resolve(self, ref: ServiceRef) -> ServiceManifest:
+        manifests = await self.manifests(ref.qualified_name)
+        if ref.selector != LATEST and ref.is_exact and Version.parse(ref.selector) not in \
+                manifests:
+            self.invalidate(ref.qualified_name)  # a pinned version may be brand new
+            manifests = await self.manifests(ref.qualified_name)
+        return resolve_in(ref, manifests, await self.services() if not manifests else [])

@@ -1,0 +1,88 @@
+"""Identities and API tokens (contract 7 of DESIGN.md).
+
+A token is 256 random bits shown once; Redis keeps only its SHA-256 digest (a slow password
+hash per request would cost more than the whole call). Every request resolves to an
+``Identity``, and every decision goes through ``authorize(identity, action, resource)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import secrets
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from brass import _keys
+from brass._exceptions import Forbidden, Unauthorized
+
+
+class Action(str, Enum):
+    CALL = "call"
+    LOAD = "load"
+    DATASET_READ = "dataset-read"
+    DATASET_WRITE = "dataset-write"
+    ADMIN = "admin"
+
+
+@dataclass(frozen=True)
+class Identity:
+    name: str
+    scopes: frozenset[str] = field(default_factory=frozenset)
+
+    @property
+    def is_admin(self) -> bool:
+        return Action.ADMIN.value in self.scopes
+
+
+ANONYMOUS = Identity("anonymous", frozenset({Action.CALL.value, Action.DATASET_READ.value}))
+
+
+def token_digest(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def new_token() -> str:
+    return "brs_" + secrets.token_urlsafe(32)
+
+
+class TokenStore:
+    """Token digests in a Redis hash (sync or asyncio client; the methods are awaitable only
+    with an asyncio client, so each has a sync twin for the CLI and ``brass up``)."""
+
+    def __init__(self, redis: Any) -> None:
+        self.redis = redis
+
+    @staticmethod
+    def _record(name: str, scopes: set[str]) -> str:
+        return json.dumps({"name": name, "scopes": sorted(scopes), "created": time.time()})
+
+    def create_sync(self, name: str, scopes: set[str], token: str | None = None) -> str:
+        token = token or new_token()
+        self.redis.hset(_keys.TOKENS, token_digest(token), self._record(name, scopes))
+        return token
+
+    def exists_sync(self, token: str) -> bool:
+        return bool(self.redis.hexists(_keys.TOKENS, token_digest(token)))
+
+    async def identify(self, token: str | None) -> Identity | None:
+        if not token:
+            return None
+        raw = await self.redis.hget(_keys.TOKENS, token_digest(token))
+        if raw is None:
+            return None
+        record = json.loads(raw)
+        return Identity(record["name"], frozenset(record["scopes"]))
+
+
+def authorize(identity: Identity | None, action: Action, resource: str) -> Identity:
+    """The identity, if it may perform ``action`` on ``resource``; else Unauthorized or
+    Forbidden. The one place where access is decided."""
+    if identity is None:
+        raise Unauthorized("missing or unknown API token: send 'Authorization: Bearer <token>'"
+                           " (brass up writes one to ~/.brass/token)")
+    if identity.is_admin or action.value in identity.scopes:
+        return identity
+    raise Forbidden(f"{identity.name} may not {action.value} {resource}")

@@ -1,0 +1,70 @@
+"""Every Redis key and stream field Brass uses, in one place (the broker's wire contract).
+
+A service version ``ns/name@1.2.3`` has one request stream with one consumer group; each
+gateway process has its own reply stream; jobs, results and liveness have their own keys.
+"""
+
+from __future__ import annotations
+
+PREFIX = "brass:"
+GROUP = "workers"
+
+# registry
+SERVICES = PREFIX + "services"                      # set of "ns/name"
+REGISTRY_EVENTS = PREFIX + "registry:events"        # pub/sub channel: "ns/name@version"
+DESIRED_REPLICAS = PREFIX + "replicas:desired"      # hash "ns/name@version" -> count
+TOKENS = PREFIX + "tokens"                          # hash sha256(token) -> identity JSON
+
+
+def versions(qualified_name: str) -> str:
+    """Hash version -> manifest JSON of one service."""
+    return f"{PREFIX}service:{qualified_name}:versions"
+
+
+def stream(service_version: str) -> str:
+    """Request stream of ``ns/name@1.2.3``."""
+    return f"{PREFIX}stream:{service_version}"
+
+
+def workers(service_version: str) -> str:
+    """Sorted set worker id -> last heartbeat (ms) of ``ns/name@1.2.3``."""
+    return f"{PREFIX}workers:{service_version}"
+
+
+def replies(gateway_id: str) -> str:
+    return f"{PREFIX}replies:{gateway_id}"
+
+
+def done(request_id: str) -> str:
+    """Set once, atomically with the reply: makes redelivered requests idempotent."""
+    return f"{PREFIX}done:{request_id}"
+
+
+def job(job_id: str) -> str:
+    return f"{PREFIX}job:{job_id}"
+
+
+def cancel(request_id: str) -> str:
+    return f"{PREFIX}cancel:{request_id}"
+
+
+def payload(payload_id: str) -> str:
+    return f"{PREFIX}payload:{payload_id}"
+
+
+# fields of a request entry
+F_ID = "id"
+F_METHOD = "method"
+F_REPLY_TO = "reply_to"
+F_DEADLINE = "deadline_ms"
+F_BODY = "body"
+F_BODY_REF = "body_ref"
+F_MAPPING = "mapping"
+F_IDENTITY = "identity"
+F_JOB = "job"
+# fields of a reply entry (besides F_ID, F_BODY, F_BODY_REF)
+F_STATUS = "status"
+
+DONE_TTL_S = 3600
+JOB_TTL_S = 24 * 3600
+REPLY_STREAM_MAXLEN = 10_000

@@ -1,0 +1,160 @@
+"""Data resources as a method sees them (``self.data_resources[name]``).
+
+A read-only resource is a materialised dataset version: a directory of read-only files that
+the worker built once and shares between calls. A writable resource reads the same files but
+records every write in a change-set (appends kept apart from whole-file writes) that the
+worker commits as a new dataset version when the call succeeds (contract 4 of DESIGN.md).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path, PurePosixPath
+from typing import IO, Any
+
+from ._exceptions import Forbidden, NotFound, ValidationError
+
+
+def clean_path(path: str, where: str = "path") -> str:
+    """A dataset-relative POSIX path without ``..``; a leading '/' means the dataset root."""
+    if not isinstance(path, str) or "\x00" in path:
+        raise ValidationError(f"{where}: expected a path string, got {path!r}")
+    parts = [p for p in PurePosixPath(path).parts if p not in ("/", ".")]
+    if any(p == ".." for p in parts):
+        raise ValidationError(f"{where} {path!r}: '..' may not leave the dataset root")
+    return "/".join(parts)
+
+
+class ChangeKind(str, Enum):
+    WRITE = "write"
+    APPEND = "append"
+    DELETE = "delete"
+
+
+@dataclass
+class Change:
+    kind: ChangeKind
+    path: str
+    source: Path | None = None  # file holding the new content or the appended bytes
+
+
+@dataclass
+class DataResource:
+    """A mapped dataset version, read-only."""
+
+    name: str
+    dataset: str
+    version: int
+    root: Path
+    writable: bool = False
+
+    def _resolve(self, path: str) -> Path:
+        rel = clean_path(path, f"data resource {self.name!r}: path")
+        return self.root / rel if rel else self.root
+
+    def _missing(self, path: str) -> NotFound:
+        top = sorted(os.listdir(self.root)) if self.root.is_dir() else []
+        return NotFound(f"data resource {self.name!r} ({self.dataset}@{self.version}) has no "
+                        f"{path!r}; its top level holds {top[:20]}")
+
+    def get_file_path_for(self, path: str) -> str:
+        """A local path (file or directory) for ``path`` inside the dataset."""
+        local = self._resolve(path)
+        if not local.exists():
+            raise self._missing(path)
+        return str(local)
+
+    def exists(self, path: str) -> bool:
+        return self._resolve(path).exists()
+
+    def listdir(self, path: str = "/") -> list[str]:
+        local = self._resolve(path)
+        if not local.is_dir():
+            raise self._missing(path)
+        return sorted(os.listdir(local))
+
+    def open(self, path: str, mode: str = "rb") -> IO[Any]:
+        if any(c in mode for c in "wax+"):
+            raise Forbidden(f"data resource {self.name!r} is read-only; declare it with "
+                            "writable=True to write")
+        local = self._resolve(path)
+        if not local.is_file():
+            raise self._missing(path)
+        return open(local, mode)
+
+
+@dataclass
+class WritableResource(DataResource):
+    """A dataset version plus the changes one call makes to it."""
+
+    changes: dict[str, Change] = field(default_factory=dict)
+    scratch: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="brass-rw-")))
+
+    def _current(self, rel: str) -> Path | None:
+        change = self.changes.get(rel)
+        if change is not None:
+            return None if change.kind is ChangeKind.DELETE else change.source
+        local = self.root / rel
+        return local if local.exists() else None
+
+    def exists(self, path: str) -> bool:
+        rel = clean_path(path)
+        change = self.changes.get(rel)
+        if change is not None:
+            return change.kind is not ChangeKind.DELETE
+        return (self.root / rel).exists()
+
+    def open(self, path: str, mode: str = "rb") -> IO[Any]:
+        rel = clean_path(path, f"data resource {self.name!r}: path")
+        if not rel:
+            raise ValidationError(f"data resource {self.name!r}: cannot open the root")
+        if "a" in mode:
+            return self._open_append(rel, mode)
+        if any(c in mode for c in "wx+"):
+            return self._open_write(rel, mode)
+        current = self._current(rel)
+        if current is None or not current.is_file():
+            raise self._missing(path)
+        change = self.changes.get(rel)
+        if change is not None and change.kind is ChangeKind.APPEND:
+            # Reading an appended file sees the base content plus this call's appends.
+            base = (self.root / rel).read_bytes() if (self.root / rel).exists() else b""
+            data = base + change.source.read_bytes()  # type: ignore[union-attr]
+            return io.BytesIO(data) if "b" in mode else io.StringIO(data.decode())
+        return open(current, mode)
+
+    def _scratch_file(self) -> Path:
+        fd, name = tempfile.mkstemp(dir=self.scratch)
+        os.close(fd)
+        return Path(name)
+
+    def _open_write(self, rel: str, mode: str) -> IO[Any]:
+        target = self._scratch_file()
+        if "+" in mode and "w" not in mode:
+            current = self._current(rel)
+            if current is not None:
+                shutil.copyfile(current, target)
+        self.changes[rel] = Change(ChangeKind.WRITE, rel, target)
+        return open(target, mode.replace("x", "w"))
+
+    def _open_append(self, rel: str, mode: str) -> IO[Any]:
+        change = self.changes.get(rel)
+        if change is None or change.kind is ChangeKind.DELETE:
+            change = Change(ChangeKind.APPEND, rel, self._scratch_file())
+            self.changes[rel] = change
+        return open(change.source, mode)  # type: ignore[arg-type]
+
+    def remove(self, path: str) -> None:
+        rel = clean_path(path, f"data resource {self.name!r}: path")
+        if not self.exists(rel):
+            raise self._missing(path)
+        self.changes[rel] = Change(ChangeKind.DELETE, rel)
+
+    def discard(self) -> None:
+        self.changes.clear()
+        shutil.rmtree(self.scratch, ignore_errors=True)

@@ -1,0 +1,687 @@
+"""The data types a service method declares and exchanges (DESIGN.md, "Wire protocol").
+
+Each type is a class used three ways: as a declaration (``@input(PointCloud, 'cloud')``),
+as the value users build (``PointCloud(xyz=..., rgb=...)``), and as its own wire form
+(``to_wire`` gives a tree of dicts, lists, scalars, bytes and ndarrays that either codec in
+``_codec`` can carry; ``from_wire`` reads one back and validates it strictly). ``T[...]`` is an
+array of ``T``, a Python list on both sides. Scalar types (String, Int, ...) have no instances:
+their values are plain Python values.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ._arrays import as_array, check_finite, check_shape, describe
+from ._exceptions import ValidationError
+
+
+class BrassType:
+    """Base of every declarable type; subclasses define the three conversions."""
+
+    type_name: ClassVar[str]
+
+    def __class_getitem__(cls, item: Any) -> ArrayOf:
+        if item is not Ellipsis:
+            raise TypeError(f"{cls.__name__}[...] is the only array form, got {item!r}")
+        return ArrayOf(cls)
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> Any:
+        """A Python-side value checked (and converted where harmless) for sending."""
+        raise ValidationError(f"{where}: {cls.__name__} is not a concrete Brass type")
+
+    @classmethod
+    def to_wire(cls, value: Any) -> Any:
+        return value
+
+    @classmethod
+    def from_wire(cls, tree: Any, where: str) -> Any:
+        """A decoded wire tree, checked strictly, as the value a method receives."""
+        return cls.validate(tree, where)
+
+
+@dataclass(frozen=True)
+class ArrayOf:
+    """``T[...]``: a list of values of one type."""
+
+    item: type[BrassType]
+
+    @property
+    def type_name(self) -> str:
+        return f"{self.item.type_name}[...]"
+
+    def validate(self, value: Any, where: str) -> list[Any]:
+        return [self.item.validate(v, f"{where}[{i}]") for i, v in enumerate(_items(value, where))]
+
+    def to_wire(self, value: list[Any]) -> list[Any]:
+        return [self.item.to_wire(v) for v in value]
+
+    def from_wire(self, tree: Any, where: str) -> list[Any]:
+        return [self.item.from_wire(v, f"{where}[{i}]") for i, v in enumerate(_items(tree, where))]
+
+
+def _items(value: Any, where: str) -> list[Any] | tuple[Any, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise ValidationError(f"{where}: expected a list, got {describe(value)}")
+    return value
+
+
+def _fields(tree: Any, where: str, name: str, required: set[str],
+            optional: set[str]) -> dict[str, Any]:
+    if not isinstance(tree, dict):
+        raise ValidationError(f"{where}: expected {name}, got {describe(tree)}")
+    missing = required - tree.keys()
+    unknown = tree.keys() - required - optional
+    if missing:
+        raise ValidationError(f"{where}: {name} is missing field(s) {sorted(missing)}")
+    if unknown:
+        raise ValidationError(f"{where}: {name} has unknown field(s) {sorted(unknown)}; "
+                              f"expected {sorted(required | optional)}")
+    return tree
+
+
+# ---------------------------------------------------------------- scalars
+
+
+class String(BrassType):
+    type_name = "String"
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> str:
+        if not isinstance(value, str):
+            raise ValidationError(f"{where}: expected String, got {describe(value)}")
+        return value
+
+
+class Int(BrassType):
+    type_name = "Int"
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> int:
+        if isinstance(value, np.integer):
+            return int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValidationError(f"{where}: expected Int, got {describe(value)}")
+        return value
+
+
+class Float(BrassType):
+    type_name = "Float"
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> float:
+        if isinstance(value, (np.floating, np.integer)):
+            return float(value)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValidationError(f"{where}: expected Float, got {describe(value)}")
+        return float(value)
+
+
+class Bool(BrassType):
+    type_name = "Bool"
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> bool:
+        if isinstance(value, np.bool_):
+            return bool(value)
+        if not isinstance(value, bool):
+            raise ValidationError(f"{where}: expected Bool, got {describe(value)}")
+        return value
+
+
+class Bytes(BrassType):
+    """Raw bytes; in verbose JSON written as ``{"base64": "..."}``."""
+
+    type_name = "Bytes"
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> bytes:
+        if isinstance(value, (bytes, bytearray, memoryview)):
+            return bytes(value)
+        if isinstance(value, dict) and set(value) == {"base64"}:
+            try:
+                return base64.b64decode(value["base64"], validate=True)
+            except (ValueError, TypeError):
+                raise ValidationError(f"{where}: 'base64' is not valid base64") from None
+        raise ValidationError(f"{where}: expected Bytes, got {describe(value)}")
+
+
+class Json(BrassType):
+    """Any JSON value (objects, lists, strings, numbers, booleans, null)."""
+
+    type_name = "Json"
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> Any:
+        _check_json(value, where, depth=0)
+        return value
+
+
+def _check_json(value: Any, where: str, depth: int) -> None:
+    if depth > 64:
+        raise ValidationError(f"{where}: Json nested deeper than 64 levels")
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise ValidationError(f"{where}: Json object keys must be strings")
+            _check_json(item, where, depth + 1)
+    elif isinstance(value, list):
+        for item in value:
+            _check_json(item, where, depth + 1)
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ValidationError(f"{where}: Json numbers must be finite")
+    elif not (value is None or isinstance(value, (str, int, float, bool))):
+        raise ValidationError(f"{where}: expected Json, got {describe(value)}")
+
+
+class Vector(BrassType):
+    """A 1-D real array (float64 unless sent otherwise)."""
+
+    type_name = "Vector"
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> np.ndarray:
+        array = as_array(value, where, default_dtype="float64")
+        check_shape(array, where, (None,))
+        return array
+
+
+class Matrix(BrassType):
+    """A 2-D real array (float64 unless sent otherwise)."""
+
+    type_name = "Matrix"
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> np.ndarray:
+        array = as_array(value, where, default_dtype="float64")
+        check_shape(array, where, (None, None))
+        return array
+
+
+# ---------------------------------------------------------------- geometry
+
+
+def _vec(value: Any, where: str, n: int) -> np.ndarray:
+    array = as_array(value, where, dtypes=("float64",), default_dtype="float64")
+    check_shape(array, where, (n,))
+    check_finite(array, where)
+    return array
+
+
+def _unit_quaternion(value: Any, where: str) -> np.ndarray:
+    quat = _vec(value, where, 4)
+    norm = float(np.linalg.norm(quat))
+    if abs(norm - 1.0) > 1e-3:
+        raise ValidationError(f"{where}: expected a unit quaternion (x, y, z, w), got norm "
+                              f"{norm:.4g}")
+    return quat / norm
+
+
+@dataclass(frozen=True, eq=False)
+class Pose(BrassType):
+    """A 6-DoF pose: ``position`` (x, y, z) and unit quaternion ``orientation`` (x, y, z, w)
+    in coordinate frame ``frame``."""
+
+    position: Any = (0.0, 0.0, 0.0)
+    orientation: Any = (0.0, 0.0, 0.0, 1.0)
+    frame: str = ""
+    type_name: ClassVar[str] = "Pose"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _vec(self.position, "Pose.position", 3))
+        object.__setattr__(self, "orientation",
+                           _unit_quaternion(self.orientation, "Pose.orientation"))
+        String.validate(self.frame, "Pose.frame")
+
+    def matrix(self) -> np.ndarray:
+        """The 4×4 homogeneous transform from this pose's local frame to ``frame``."""
+        out = np.eye(4)
+        out[:3, :3] = quaternion_matrix(self.orientation)
+        out[:3, 3] = self.position
+        return out
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, Pose) and self.frame == other.frame
+                and np.array_equal(self.position, other.position)
+                and np.array_equal(self.orientation, other.orientation))
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> Pose:
+        if isinstance(value, Pose):
+            return value
+        return cls.from_wire(value, where)
+
+    @classmethod
+    def to_wire(cls, value: Pose) -> dict[str, Any]:
+        return {"position": value.position.tolist(), "orientation": value.orientation.tolist(),
+                "frame": value.frame}
+
+    @classmethod
+    def from_wire(cls, tree: Any, where: str) -> Pose:
+        f = _fields(tree, where, "Pose", {"position", "orientation"}, {"frame"})
+        return cls(_vec(f["position"], f"{where}.position", 3),
+                   _unit_quaternion(f["orientation"], f"{where}.orientation"),
+                   String.validate(f.get("frame", ""), f"{where}.frame"))
+
+
+@dataclass(frozen=True, eq=False)
+class Transform(BrassType):
+    """A rigid transform taking points in ``child_frame`` to ``parent_frame``."""
+
+    translation: Any = (0.0, 0.0, 0.0)
+    rotation: Any = (0.0, 0.0, 0.0, 1.0)
+    parent_frame: str = ""
+    child_frame: str = ""
+    type_name: ClassVar[str] = "Transform"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "translation",
+                           _vec(self.translation, "Transform.translation", 3))
+        object.__setattr__(self, "rotation",
+                           _unit_quaternion(self.rotation, "Transform.rotation"))
+
+    def matrix(self) -> np.ndarray:
+        out = np.eye(4)
+        out[:3, :3] = quaternion_matrix(self.rotation)
+        out[:3, 3] = self.translation
+        return out
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, Transform) and self.parent_frame == other.parent_frame
+                and self.child_frame == other.child_frame
+                and np.array_equal(self.translation, other.translation)
+                and np.array_equal(self.rotation, other.rotation))
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> Transform:
+        return value if isinstance(value, Transform) else cls.from_wire(value, where)
+
+    @classmethod
+    def to_wire(cls, value: Transform) -> dict[str, Any]:
+        return {"translation": value.translation.tolist(), "rotation": value.rotation.tolist(),
+                "parent_frame": value.parent_frame, "child_frame": value.child_frame}
+
+    @classmethod
+    def from_wire(cls, tree: Any, where: str) -> Transform:
+        f = _fields(tree, where, "Transform", {"translation", "rotation"},
+                    {"parent_frame", "child_frame"})
+        return cls(_vec(f["translation"], f"{where}.translation", 3),
+                   _unit_quaternion(f["rotation"], f"{where}.rotation"),
+                   String.validate(f.get("parent_frame", ""), f"{where}.parent_frame"),
+                   String.validate(f.get("child_frame", ""), f"{where}.child_frame"))
+
+
+def quaternion_matrix(quat: np.ndarray) -> np.ndarray:
+    """3×3 rotation matrix of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = quat
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics(BrassType):
+    """Pinhole intrinsics of a ``width``×``height`` camera, with optional distortion
+    coefficients in the ``plumb_bob`` (k1, k2, t1, t2, k3) order."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, ...] = ()
+    type_name: ClassVar[str] = "CameraIntrinsics"
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise ValidationError(f"CameraIntrinsics: width and height must be positive, got "
+                                  f"{self.width}×{self.height}")
+        if not (self.fx > 0 and self.fy > 0):
+            raise ValidationError("CameraIntrinsics: fx and fy must be positive")
+        object.__setattr__(self, "distortion", tuple(float(d) for d in self.distortion))
+
+    def matrix(self) -> np.ndarray:
+        """The 3×3 camera matrix K."""
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> CameraIntrinsics:
+        return value if isinstance(value, CameraIntrinsics) else cls.from_wire(value, where)
+
+    @classmethod
+    def to_wire(cls, value: CameraIntrinsics) -> dict[str, Any]:
+        return {"width": value.width, "height": value.height, "fx": value.fx, "fy": value.fy,
+                "cx": value.cx, "cy": value.cy, "distortion": list(value.distortion)}
+
+    @classmethod
+    def from_wire(cls, tree: Any, where: str) -> CameraIntrinsics:
+        f = _fields(tree, where, "CameraIntrinsics",
+                    {"width", "height", "fx", "fy", "cx", "cy"}, {"distortion"})
+        distortion = as_array(f.get("distortion", []), f"{where}.distortion",
+                              default_dtype="float64")
+        check_shape(distortion, f"{where}.distortion", (None,))
+        try:
+            return cls(Int.validate(f["width"], f"{where}.width"),
+                       Int.validate(f["height"], f"{where}.height"),
+                       *(Float.validate(f[k], f"{where}.{k}") for k in ("fx", "fy", "cx", "cy")),
+                       distortion=tuple(distortion.tolist()))
+        except ValidationError as exc:
+            raise ValidationError(f"{where}: {exc.message}") from None
+
+
+# ---------------------------------------------------------------- images
+
+
+_IMAGE_ENCODINGS: dict[str, tuple[str, int]] = {
+    "rgb8": ("uint8", 3), "bgr8": ("uint8", 3), "rgba8": ("uint8", 4), "bgra8": ("uint8", 4),
+    "mono8": ("uint8", 1), "mono16": ("uint16", 1), "32FC1": ("float32", 1),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Image(BrassType):
+    """An H×W×C image; ``encoding`` fixes dtype and channels (rgb8, bgr8, rgba8, bgra8,
+    mono8, mono16, 32FC1). An H×W array is read as one channel."""
+
+    data: Any
+    encoding: str = "rgb8"
+    type_name: ClassVar[str] = "Image"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data", _image_data(self.data, self.encoding, "Image",
+                                                     strict=False))
+
+    @property
+    def height(self) -> int:
+        return int(self.data.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.data.shape[1])
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, Image) and self.encoding == other.encoding
+                and np.array_equal(self.data, other.data))
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> Image:
+        return value if isinstance(value, Image) else cls.from_wire(value, where)
+
+    @classmethod
+    def to_wire(cls, value: Image) -> dict[str, Any]:
+        return {"data": value.data, "encoding": value.encoding}
+
+    @classmethod
+    def from_wire(cls, tree: Any, where: str) -> Image:
+        f = _fields(tree, where, "Image", {"data"}, {"encoding"})
+        encoding = String.validate(f.get("encoding", "rgb8"), f"{where}.encoding")
+        return cls(_image_data(f["data"], encoding, where, strict=True), encoding)
+
+
+def _image_data(value: Any, encoding: str, where: str, strict: bool) -> np.ndarray:
+    if encoding not in _IMAGE_ENCODINGS:
+        raise ValidationError(f"{where}.encoding: expected one of {sorted(_IMAGE_ENCODINGS)}, "
+                              f"got {encoding!r}")
+    dtype, channels = _IMAGE_ENCODINGS[encoding]
+    array = as_array(value, f"{where}.data", dtypes=(dtype,), default_dtype=dtype, strict=strict)
+    if array.ndim == 2 and channels == 1:
+        array = array[:, :, None]
+    check_shape(array, f"{where}.data ({encoding})", (None, None, channels))
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class DepthImage(BrassType):
+    """An H×W depth image in metres (float32; NaN or 0 where the sensor saw nothing),
+    optionally with the intrinsics of the camera that took it."""
+
+    data: Any
+    intrinsics: CameraIntrinsics | None = None
+    type_name: ClassVar[str] = "DepthImage"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data", _depth_data(self.data, "DepthImage", strict=False))
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, DepthImage) and self.intrinsics == other.intrinsics
+                and np.array_equal(self.data, other.data, equal_nan=True))
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> DepthImage:
+        return value if isinstance(value, DepthImage) else cls.from_wire(value, where)
+
+    @classmethod
+    def to_wire(cls, value: DepthImage) -> dict[str, Any]:
+        tree: dict[str, Any] = {"data": value.data}
+        if value.intrinsics is not None:
+            tree["intrinsics"] = CameraIntrinsics.to_wire(value.intrinsics)
+        return tree
+
+    @classmethod
+    def from_wire(cls, tree: Any, where: str) -> DepthImage:
+        f = _fields(tree, where, "DepthImage", {"data"}, {"intrinsics"})
+        intrinsics = f.get("intrinsics")
+        return cls(_depth_data(f["data"], where, strict=True),
+                   None if intrinsics is None
+                   else CameraIntrinsics.from_wire(intrinsics, f"{where}.intrinsics"))
+
+
+def _depth_data(value: Any, where: str, strict: bool) -> np.ndarray:
+    array = as_array(value, f"{where}.data", dtypes=("float32",), default_dtype="float32",
+                     strict=strict)
+    check_shape(array, f"{where}.data", (None, None))
+    return array
+
+
+# ---------------------------------------------------------------- 3-D data
+
+
+@dataclass(frozen=True, eq=False)
+class PointCloud(BrassType):
+    """Points ``xyz`` (float32, N×3, or H×W×3 when *organized* like the depth image it came
+    from; NaN marks a missing point), with optional ``rgb`` (uint8) and ``normals``
+    (float32) of the same layout, the camera ``intrinsics``, a ``gravity`` direction in the
+    cloud's frame and the ``frame`` name."""
+
+    xyz: Any
+    rgb: Any = None
+    normals: Any = None
+    intrinsics: CameraIntrinsics | None = None
+    gravity: Any = None
+    frame: str = ""
+    type_name: ClassVar[str] = "PointCloud"
+    _optional: ClassVar[frozenset[str]] = frozenset(
+        {"rgb", "normals", "intrinsics", "gravity", "frame"})
+
+    def __post_init__(self) -> None:
+        self._check(strict=False, where="PointCloud")
+
+    def _check(self, strict: bool, where: str) -> None:
+        xyz = as_array(self.xyz, f"{where}.xyz", dtypes=("float32",), default_dtype="float32",
+                       strict=strict)
+        check_shape(xyz, f"{where}.xyz", (None, 3), (None, None, 3))
+        object.__setattr__(self, "xyz", xyz)
+        lead = xyz.shape[:-1]
+        for name, dtype in (("rgb", "uint8"), ("normals", "float32")):
+            value = getattr(self, name)
+            if value is not None:
+                array = as_array(value, f"{where}.{name}", dtypes=(dtype,),
+                                 default_dtype=dtype, strict=strict)
+                check_shape(array, f"{where}.{name} (same layout as xyz)", (*lead, 3))
+                object.__setattr__(self, name, array)
+        if self.gravity is not None:
+            object.__setattr__(self, "gravity", _vec(self.gravity, f"{where}.gravity", 3))
+        if self.intrinsics is not None and self.organized and (
+                (self.intrinsics.height, self.intrinsics.width) != lead):
+            raise ValidationError(
+                f"{where}.intrinsics: {self.intrinsics.width}×{self.intrinsics.height} does "
+                f"not match the organized cloud's {lead[1]}×{lead[0]}")
+
+    @property
+    def organized(self) -> bool:
+        return bool(self.xyz.ndim == 3)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """(H, W) for an organized cloud, (N,) otherwise."""
+        return tuple(self.xyz.shape[:-1])
+
+    def __len__(self) -> int:
+        return int(np.prod(self.shape))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, PointCloud) or other.frame != self.frame:
+            return False
+        pairs = [(self.xyz, other.xyz), (self.rgb, other.rgb), (self.normals, other.normals),
+                 (self.gravity, other.gravity)]
+        return self.intrinsics == other.intrinsics and all(
+            (a is None and b is None) or (a is not None and b is not None
+                                          and np.array_equal(a, b, equal_nan=True))
+            for a, b in pairs)
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> PointCloud:
+        if isinstance(value, PointCloud):
+            return value
+        if isinstance(value, np.ndarray):
+            return cls(as_array(value, where, default_dtype="float32",
+                                dtypes=("float32",)))
+        return cls.from_wire(value, where)
+
+    @classmethod
+    def to_wire(cls, value: PointCloud) -> dict[str, Any]:
+        tree: dict[str, Any] = {"xyz": value.xyz}
+        for name in ("rgb", "normals", "gravity"):
+            if getattr(value, name) is not None:
+                tree[name] = getattr(value, name)
+        if value.intrinsics is not None:
+            tree["intrinsics"] = CameraIntrinsics.to_wire(value.intrinsics)
+        if value.frame:
+            tree["frame"] = value.frame
+        return tree
+
+    @classmethod
+    def from_wire(cls, tree: Any, where: str) -> PointCloud:
+        f = _fields(tree, where, "PointCloud", {"xyz"}, set(cls._optional))
+        intrinsics = f.get("intrinsics")
+        cloud = object.__new__(cls)
+        for name in ("xyz", "rgb", "normals", "gravity"):
+            object.__setattr__(cloud, name, f.get(name))
+        object.__setattr__(cloud, "intrinsics", None if intrinsics is None else
+                           CameraIntrinsics.from_wire(intrinsics, f"{where}.intrinsics"))
+        object.__setattr__(cloud, "frame", String.validate(f.get("frame", ""),
+                                                           f"{where}.frame"))
+        cloud._check(strict=True, where=where)
+        return cloud
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh(BrassType):
+    """A triangle mesh: ``vertices`` (V×3 float), ``faces`` (F×3 indices into vertices),
+    optional per-vertex ``normals``, ``colors`` (uint8 V×3) and texture ``uvs`` (V×2)."""
+
+    vertices: Any
+    faces: Any
+    normals: Any = None
+    colors: Any = None
+    uvs: Any = None
+    type_name: ClassVar[str] = "Mesh"
+
+    def __post_init__(self) -> None:
+        self._check(strict=False, where="Mesh")
+
+    def _check(self, strict: bool, where: str) -> None:
+        vertices = as_array(self.vertices, f"{where}.vertices", dtypes=("float32", "float64"),
+                            default_dtype="float64", strict=strict)
+        check_shape(vertices, f"{where}.vertices", (None, 3))
+        faces = as_array(self.faces, f"{where}.faces", kinds="iu", default_dtype="int64")
+        check_shape(faces, f"{where}.faces", (None, 3))
+        if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+            raise ValidationError(f"{where}.faces: indices must lie in [0, {len(vertices)}), "
+                                  f"got [{faces.min()}, {faces.max()}]")
+        object.__setattr__(self, "vertices", vertices)
+        object.__setattr__(self, "faces", faces)
+        for name, dtype, width in (("normals", "float32", 3), ("colors", "uint8", 3),
+                                   ("uvs", "float32", 2)):
+            value = getattr(self, name)
+            if value is not None:
+                array = as_array(value, f"{where}.{name}", dtypes=(dtype,), default_dtype=dtype,
+                                 strict=strict)
+                check_shape(array, f"{where}.{name} (one per vertex)", (len(vertices), width))
+                object.__setattr__(self, name, array)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Mesh):
+            return False
+        pairs = [(self.vertices, other.vertices), (self.faces, other.faces),
+                 (self.normals, other.normals), (self.colors, other.colors),
+                 (self.uvs, other.uvs)]
+        return all((a is None and b is None) or (a is not None and b is not None
+                                                 and np.array_equal(a, b)) for a, b in pairs)
+
+    @classmethod
+    def validate(cls, value: Any, where: str) -> Mesh:
+        return value if isinstance(value, Mesh) else cls.from_wire(value, where)
+
+    @classmethod
+    def to_wire(cls, value: Mesh) -> dict[str, Any]:
+        tree = {"vertices": value.vertices, "faces": value.faces}
+        for name in ("normals", "colors", "uvs"):
+            if getattr(value, name) is not None:
+                tree[name] = getattr(value, name)
+        return tree
+
+    @classmethod
+    def from_wire(cls, tree: Any, where: str) -> Mesh:
+        f = _fields(tree, where, "Mesh", {"vertices", "faces"}, {"normals", "colors", "uvs"})
+        mesh = object.__new__(cls)
+        for name in ("vertices", "faces", "normals", "colors", "uvs"):
+            object.__setattr__(mesh, name, f.get(name))
+        mesh._check(strict=True, where=where)
+        return mesh
+
+
+# ---------------------------------------------------------------- names
+
+TypeSpec = type[BrassType] | ArrayOf
+
+SCALAR_TYPES: tuple[type[BrassType], ...] = (String, Int, Float, Bool, Bytes, Json)
+ALL_TYPES: dict[str, type[BrassType]] = {
+    t.type_name: t for t in (*SCALAR_TYPES, Vector, Matrix, Pose, Transform, CameraIntrinsics,
+                             Image, DepthImage, PointCloud, Mesh)
+}
+
+
+def as_type_spec(declared: Any) -> TypeSpec:
+    """The type a declaration names: a Brass type, ``T[...]`` or a canonical type string.
+    Raises TypeError for anything else (the decorator turns it into a DeclarationError)."""
+    if isinstance(declared, ArrayOf):
+        return declared
+    if isinstance(declared, type) and issubclass(declared, BrassType) and declared in \
+            ALL_TYPES.values():
+        return declared
+    if isinstance(declared, str):
+        return parse_type_name(declared)
+    raise TypeError(f"expected a Brass type such as PointCloud or Pose[...], got {declared!r}")
+
+
+def parse_type_name(name: str) -> TypeSpec:
+    """The type of a canonical type string (``PointCloud``, ``Pose[...]``)."""
+    base = name[:-5] if name.endswith("[...]") else name
+    if base not in ALL_TYPES:
+        raise TypeError(f"unknown type {name!r}; known types: {', '.join(sorted(ALL_TYPES))}")
+    return ArrayOf(ALL_TYPES[base]) if base != name else ALL_TYPES[base]
+
+
+__all__ = ["ArrayOf", "Bool", "BrassType", "Bytes", "CameraIntrinsics", "DepthImage", "Float",
+           "Image", "Int", "Json", "Matrix", "Mesh", "PointCloud", "Pose", "String",
+           "Transform", "Vector"]

@@ -1,0 +1,422 @@
+"""The worker runtime: one process serving one service version from its Redis stream.
+
+Competing consumers in the stream's group share the load. Each entry is handled once: the
+reply, the ``done`` marker and the XACK are written by one Lua script, so a request that is
+redelivered (its first worker died, another claimed it with XAUTOCLAIM after the visibility
+timeout) gets exactly one reply. While a call runs, a heartbeat thread keeps its entry's idle
+time low so that only dead workers' entries are claimed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import json
+import logging
+import os
+import secrets
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import _keys
+from ._codec import decode_binary, encode_binary
+from ._context import CallContext
+from ._exceptions import (
+    BrassError,
+    Cancelled,
+    DeadlineExceeded,
+    InternalError,
+    NotFound,
+    StatelessnessError,
+)
+from ._invoke import read_inputs, write_outputs
+from ._payloads import INLINE_LIMIT, FilePayloadStore, PayloadStore, RedisPayloadStore
+from ._references import ServiceRef
+from ._resources import DataResource, WritableResource
+from ._service import MethodSpec, Service, method_specs, startup_methods
+
+log = logging.getLogger("brass.worker")
+FAST_CALL_S = 0.002
+BROKER_LOST_EXIT_S = 10.0
+
+# KEYS: done, stream, reply stream ('' for none), job hash ('' for none)
+# ARGV: group, entry id, worker id, done ttl, status, body, body ref, request id, maxlen, state
+_FINISH = """
+if redis.call('SET', KEYS[1], ARGV[3], 'NX', 'EX', ARGV[4]) then
+  if KEYS[3] ~= '' then
+    redis.call('XADD', KEYS[3], 'MAXLEN', '~', ARGV[9], '*', 'id', ARGV[8],
+               'status', ARGV[5], 'body', ARGV[6], 'body_ref', ARGV[7])
+  end
+  if KEYS[4] ~= '' then
+    redis.call('HSET', KEYS[4], 'state', ARGV[10], 'status', ARGV[5], 'result', ARGV[6],
+               'progress',
+               ARGV[5] == '200' and '1' or redis.call('HGET', KEYS[4], 'progress') or '0',
+               'updated', ARGV[11])
+  end
+  redis.call('XACK', KEYS[2], ARGV[1], ARGV[2])
+  return 1
+end
+redis.call('XACK', KEYS[2], ARGV[1], ARGV[2])
+return 0
+"""
+
+
+@dataclass
+class WorkerConfig:
+    service: str                      # "ns/name@1.2.3"
+    entry: str                        # "pkg.module:Class"
+    redis_url: str
+    home: Path
+    payload_dir: Path | None = None   # None: payloads through Redis
+    worker_id: str = field(default_factory=lambda: f"w-{os.getpid()}-{secrets.token_hex(3)}")
+    visibility_timeout_s: float = 10.0
+    heartbeat_s: float = 1.0
+    batch: int = 16
+    max_instances: int = 4
+
+
+def load_service_class(entry: str) -> type[Service]:
+    """The Service subclass named by ``package.module:Class``."""
+    module_name, _, attr = entry.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"entry {entry!r}: expected 'package.module:Class'")
+    obj: Any = importlib.import_module(module_name)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    if not (isinstance(obj, type) and issubclass(obj, Service)):
+        raise TypeError(f"entry {entry!r} is not a brass.Service subclass")
+    return obj
+
+
+class InstancePool:
+    """One service instance per distinct read-only mapping, with ``@startup`` run once for
+    each (contract 3); least recently used instances are dropped beyond ``capacity``."""
+
+    def __init__(self, cls: type[Service], capacity: int) -> None:
+        self.cls = cls
+        self.capacity = capacity
+        self.instances: OrderedDict[tuple[Any, ...], Service] = OrderedDict()
+
+    def get(self, readonly: dict[str, DataResource]) -> Service:
+        key = tuple(sorted((n, r.dataset, r.version) for n, r in readonly.items()))
+        instance = self.instances.get(key)
+        if instance is not None:
+            self.instances.move_to_end(key)
+            return instance
+        instance = self.cls()
+        instance.data_resources.update(readonly)
+        object.__setattr__(instance, "_brass_context",
+                           CallContext(request_id="startup", method="@startup", in_startup=True))
+        try:
+            for name in startup_methods(self.cls):
+                getattr(instance, name)()
+        finally:
+            object.__setattr__(instance, "_brass_context", None)
+        self.instances[key] = instance
+        while len(self.instances) > self.capacity:
+            self.instances.popitem(last=False)
+        return instance
+
+    def discard(self, instance: Service) -> None:
+        for key, value in list(self.instances.items()):
+            if value is instance:
+                del self.instances[key]
+
+
+class Worker:
+    def __init__(self, config: WorkerConfig, redis: Any = None) -> None:
+        import redis as redis_lib
+
+        self.config = config
+        self.redis = redis or redis_lib.Redis.from_url(config.redis_url)
+        self.stream = _keys.stream(config.service)
+        self.ref = ServiceRef.parse(config.service)
+        self.cls = load_service_class(config.entry)
+        self.specs: dict[str, MethodSpec] = {s.name: s for s in method_specs(self.cls)}
+        self.pool = InstancePool(self.cls, config.max_instances)
+        self.payloads: PayloadStore = (FilePayloadStore(config.payload_dir)
+                                       if config.payload_dir else RedisPayloadStore(self.redis))
+        self.finish_script = self.redis.register_script(_FINISH)
+        self.stopping = threading.Event()
+        self.inflight: list[str] = []  # entries read but not yet answered
+        self.call_time_ema_s = 0.0
+        self._datasets: Any = None
+
+    # -- lifecycle
+    def run(self) -> None:
+        import redis as redis_lib
+
+        self._ensure_group()
+        beat = threading.Thread(target=self._heartbeat, name="heartbeat", daemon=True)
+        beat.start()
+        log.info("worker %s serving %s", self.config.worker_id, self.config.service)
+        last_claim = 0.0
+        broker_lost_since: float | None = None
+        try:
+            while not self.stopping.is_set():
+                entries = []
+                try:
+                    if time.monotonic() - last_claim > self.config.visibility_timeout_s / 2:
+                        entries += self._claim_abandoned()
+                        last_claim = time.monotonic()
+                    entries += self._read_new()
+                    broker_lost_since = None
+                except redis_lib.ConnectionError:
+                    broker_lost_since = broker_lost_since or time.monotonic()
+                    if time.monotonic() - broker_lost_since > BROKER_LOST_EXIT_S:
+                        log.error("broker unreachable for %.0f s; exiting", BROKER_LOST_EXIT_S)
+                        return
+                    self.stopping.wait(0.5)
+                    continue
+                self.inflight = [e[0].decode() for e in entries]
+                for entry_id, fields in entries:
+                    if self.stopping.is_set():
+                        break  # left pending: another worker claims it
+                    started = time.monotonic()
+                    self.handle(entry_id, fields)
+                    self.inflight.remove(entry_id.decode())
+                    self.call_time_ema_s += 0.2 * (time.monotonic() - started
+                                                   - self.call_time_ema_s)
+                self.inflight = []
+        finally:
+            with contextlib.suppress(redis_lib.RedisError):
+                self.redis.zrem(_keys.workers(self.config.service), self.config.worker_id)
+
+    def stop(self, *_: Any) -> None:
+        self.stopping.set()
+
+    def _ensure_group(self) -> None:
+        import redis as redis_lib
+
+        try:
+            self.redis.xgroup_create(self.stream, _keys.GROUP, id="0", mkstream=True)
+        except redis_lib.ResponseError as exc:
+            if "BUSYGROUP" not in str(exc):
+                raise
+
+    def _heartbeat(self) -> None:
+        key = _keys.workers(self.config.service)
+        while not self.stopping.is_set():
+            try:
+                self.redis.zadd(key, {self.config.worker_id: time.time() * 1000})
+                inflight = list(self.inflight)
+                if inflight:  # keep entries we hold from looking abandoned
+                    self.redis.xclaim(self.stream, _keys.GROUP, self.config.worker_id, 0,
+                                      inflight, justid=True)
+            except Exception:  # the broker may blink; the next beat retries
+                log.warning("heartbeat failed", exc_info=True)
+            self.stopping.wait(self.config.heartbeat_s)
+
+    def _read_new(self) -> list[tuple[bytes, dict[bytes, bytes]]]:
+        # Batches only pay off for quick calls; a slow call holding 15 more requests would
+        # starve the other replicas, so slow services read one entry at a time.
+        count = self.config.batch if self.call_time_ema_s < FAST_CALL_S else 1
+        reply = self.redis.xreadgroup(_keys.GROUP, self.config.worker_id, {self.stream: ">"},
+                                      count=count, block=1000)
+        return [e for _, entries in reply for e in entries] if reply else []
+
+    def _claim_abandoned(self) -> list[tuple[bytes, dict[bytes, bytes]]]:
+        idle_ms = int(self.config.visibility_timeout_s * 1000)
+        result = self.redis.xautoclaim(self.stream, _keys.GROUP, self.config.worker_id,
+                                       idle_ms, "0-0", count=self.config.batch)
+        claimed = [e for e in result[1] if e[1]]  # deleted entries come back empty
+        if claimed:
+            log.info("claimed %d abandoned request(s)", len(claimed))
+        return claimed
+
+    # -- one request
+    def handle(self, entry_id: bytes, raw: dict[bytes, bytes]) -> None:
+        fields = {k.decode(): v for k, v in raw.items()}
+        rid = fields[_keys.F_ID].decode()
+        job_key = _keys.job(rid) if fields.get(_keys.F_JOB) == b"1" else ""
+        if self.redis.exists(_keys.done(rid)):
+            self.redis.xack(self.stream, _keys.GROUP, entry_id)
+            return
+        status, tree = self._execute(rid, fields, job_key)
+        self._finish(entry_id, rid, fields, job_key, status, tree)
+
+    def _execute(self, rid: str, fields: dict[str, bytes],
+                 job_key: str) -> tuple[int, dict[str, Any]]:
+        started = time.time()
+        method = fields[_keys.F_METHOD].decode()
+        try:
+            deadline = int(fields.get(_keys.F_DEADLINE, b"0"))
+            if deadline and time.time() * 1000 > deadline:
+                raise DeadlineExceeded(f"call {rid} reached its deadline before a worker was "
+                                       "free")
+            if job_key and self.redis.exists(_keys.cancel(rid)):
+                raise Cancelled(f"job {rid} was cancelled before it started")
+            if job_key:
+                self.redis.hset(job_key, mapping={"state": "running", "worker":
+                                                  self.config.worker_id})
+            outputs, used = self._run_method(rid, method, fields, job_key)
+            meta = {"request_id": rid, "worker": self.config.worker_id,
+                    "service": self.config.service, "method": method, "datasets": used,
+                    "duration_ms": round((time.time() - started) * 1000, 3)}
+            return 200, {"outputs": outputs, "meta": meta}
+        except BrassError as exc:
+            if exc.status >= 500 and not isinstance(exc, (DeadlineExceeded,
+                                                          StatelessnessError)):
+                return self._internal(rid, method, exc)
+            log.info("request %s %s: %s %s", rid, method, exc.status, exc.message)
+            return exc.status, {"error": exc.to_wire()}
+        except Exception as exc:
+            return self._internal(rid, method, exc)
+
+    def _internal(self, rid: str, method: str, exc: BaseException) -> tuple[int, dict[str, Any]]:
+        error_id = secrets.token_hex(6)
+        log.error("request %s method %s failed, error id %s\n%s", rid, method, error_id,
+                  "".join(traceback.format_exception(exc)))
+        err = InternalError(f"method {method!r} of {self.config.service} failed (error id "
+                            f"{error_id}; the traceback is in the worker log)",
+                            error_id=error_id)
+        return 500, {"error": err.to_wire()}
+
+    def _run_method(self, rid: str, method: str, fields: dict[str, bytes],
+                    job_key: str) -> tuple[dict[str, Any], dict[str, int]]:
+        spec = self.specs.get(method)
+        if spec is None:
+            raise NotFound(f"{self.config.service} has no method {method!r}; methods: "
+                           f"{sorted(self.specs)}")
+        body = self._body(fields)
+        tree = decode_binary(body)
+        inputs = read_inputs(spec, tree.get("inputs", {}) if isinstance(tree, dict) else tree)
+        mapping = json.loads(fields.get(_keys.F_MAPPING, b"{}") or b"{}")
+        readonly, writable = self._attach(mapping)
+        instance = self.pool.get(readonly)
+        context = CallContext(rid, method, on_progress=self._progress_reporter(job_key),
+                              check_cancelled=(lambda: bool(self.redis.exists(
+                                  _keys.cancel(rid)))) if job_key else None)
+        instance.data_resources.clear()
+        instance.data_resources.update(readonly)
+        instance.data_resources.update(writable)
+        object.__setattr__(instance, "_brass_context", context)
+        try:
+            result = getattr(instance, method)(**inputs)
+            outputs = write_outputs(spec, result)
+            used = {n: r.version for n, r in {**readonly, **writable}.items()}
+            used.update(self._commit(writable, rid))
+        except StatelessnessError:
+            self.pool.discard(instance)  # its state can no longer be trusted
+            raise
+        finally:
+            object.__setattr__(instance, "_brass_context", None)
+            instance.data_resources.clear()
+            instance.data_resources.update(readonly)
+            for resource in writable.values():
+                resource.discard()
+        return outputs, used
+
+    def _body(self, fields: dict[str, bytes]) -> Any:
+        ref = fields.get(_keys.F_BODY_REF)
+        if ref:
+            return self.payloads.get(ref.decode())
+        return fields.get(_keys.F_BODY, b"")
+
+    def _progress_reporter(self, job_key: str) -> Any:
+        if not job_key:
+            return None
+
+        def report(fraction: float, message: str) -> None:
+            self.redis.hset(job_key, mapping={"progress": f"{fraction:.4f}", "message": message,
+                                              "updated": f"{time.time():.3f}"})
+        return report
+
+    # -- data resources
+    def _dataset_access(self) -> Any:
+        if self._datasets is None:
+            from brass_registry.datasets import FilesystemDatasetStore, LocalMaterializer
+
+            store = FilesystemDatasetStore(self.config.home / "datasets")
+            self._datasets = (store, LocalMaterializer(store, self.config.home / "cache" /
+                                                       "datasets"))
+        return self._datasets
+
+    def _attach(self, mapping: dict[str, Any]) -> tuple[dict[str, DataResource],
+                                                        dict[str, WritableResource]]:
+        readonly: dict[str, DataResource] = {}
+        writable: dict[str, WritableResource] = {}
+        if not mapping:
+            return readonly, writable
+        from brass._references import DatasetRef
+
+        store, materializer = self._dataset_access()
+        for name, target in mapping.items():
+            version = store.resolve(DatasetRef.parse(f"{target['dataset']}@{target['version']}"))
+            root = materializer.materialize(version)
+            if target.get("writable"):
+                writable[name] = WritableResource(name, str(version.qualified_name),
+                                                  version.version, root, writable=True)
+            else:
+                readonly[name] = DataResource(name, version.qualified_name, version.version,
+                                              root)
+        return readonly, writable
+
+    def _commit(self, writable: dict[str, WritableResource], rid: str) -> dict[str, int]:
+        committed = {}
+        for name, resource in writable.items():
+            if resource.changes:
+                store, _ = self._dataset_access()
+                version = store.commit(resource.dataset, resource.version,
+                                       list(resource.changes.values()),
+                                       message=f"call {rid} of {self.config.service}")
+                committed[name] = version.version
+        return committed
+
+    # -- the reply
+    def _finish(self, entry_id: bytes, rid: str, fields: dict[str, bytes], job_key: str,
+                status: int, tree: dict[str, Any]) -> None:
+        encoded = encode_binary(tree)
+        reply_to = fields.get(_keys.F_REPLY_TO, b"").decode()
+        ref = ""
+        if len(encoded) > INLINE_LIMIT and reply_to:
+            ref = self.payloads.put(encoded)
+        state = ("succeeded" if status == 200 else "cancelled" if status == 499 else "failed")
+        written = self.finish_script(
+            keys=[_keys.done(rid), self.stream, reply_to, job_key],
+            args=[_keys.GROUP, entry_id, self.config.worker_id, _keys.DONE_TTL_S, status,
+                  b"" if ref else encoded, ref, rid, _keys.REPLY_STREAM_MAXLEN, state,
+                  f"{time.time():.3f}"])
+        if not written and ref:
+            self.payloads.delete(ref)
+        body_ref = fields.get(_keys.F_BODY_REF)
+        if body_ref:
+            self.payloads.delete(body_ref.decode())
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m brass.worker",
+                                     description="Serve one Brass service version from its "
+                                                 "Redis stream (started by a runtime).")
+    parser.add_argument("--service", required=True, help="ns/name@1.2.3")
+    parser.add_argument("--entry", required=True, help="package.module:Class")
+    parser.add_argument("--redis", required=True, help="Redis URL of the broker")
+    parser.add_argument("--home", required=True, help="the Brass home (datasets, caches)")
+    parser.add_argument("--payload-dir", default=None,
+                        help="shared directory for large payloads (default: through Redis)")
+    parser.add_argument("--worker-id", default=None)
+    parser.add_argument("--visibility-timeout", type=float, default=float(
+        os.environ.get("BRASS_VISIBILITY_TIMEOUT", "10")))
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s %(message)s")
+    config = WorkerConfig(service=args.service, entry=args.entry, redis_url=args.redis,
+                          home=Path(args.home),
+                          payload_dir=Path(args.payload_dir) if args.payload_dir else None,
+                          visibility_timeout_s=args.visibility_timeout)
+    if args.worker_id:
+        config.worker_id = args.worker_id
+    worker = Worker(config)
+    signal.signal(signal.SIGTERM, worker.stop)
+    signal.signal(signal.SIGINT, worker.stop)
+    worker.run()
+    return 0

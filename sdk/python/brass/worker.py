@@ -1,0 +1,8 @@
+"""``python -m brass.worker``: the process a runtime starts for one replica."""
+
+from ._worker import InstancePool, Worker, WorkerConfig, load_service_class, main
+
+__all__ = ["InstancePool", "Worker", "WorkerConfig", "load_service_class", "main"]
+
+if __name__ == "__main__":
+    raise SystemExit(main())
