@@ -87,8 +87,10 @@ class EmbeddedPlatform:
         runtime = ProcessRuntime(root, redis_url, payload_dir, self.options.visibility_timeout_s)
         self.controller = ReplicaController(sync, {RuntimeKind.PROCESS: runtime})
         store = FilesystemDatasetStore(self.home.datasets)
-        settings = GatewaySettings(redis_url=redis_url, home=root, payload_dir=payload_dir,
-                                   allow_anonymous=self.options.allow_anonymous)
+        settings = GatewaySettings.from_env(
+            redis_url=redis_url, home=root, payload_dir=payload_dir,
+            allow_anonymous=self.options.allow_anonymous or GatewaySettings.from_env(
+                redis_url=redis_url).allow_anonymous)
         app = create_app(settings, extra_routers=(registry_router(self.controller, store),))
         if self.options.bundled:
             self._load(redis_url, bundled_manifests())

@@ -307,3 +307,5 @@ def load_service_main(argv: list[str] | None = None) -> int:
     for method in manifest.methods:
         print(f"  {method.signature()}")
     return 0
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -7,6 +7,7 @@ recorded order is the order written in the source, top to bottom.
 
 from __future__ import annotations
 
+import builtins
 import inspect
 import keyword
 from collections.abc import Callable
@@ -127,7 +128,7 @@ def data_resource(name: str, type: str = "binary", writable: bool = False,
 
     def record(cls: C) -> C:
         where = f"service {getattr(cls, '__name__', cls)!r}"
-        if not (isinstance(cls, type) and issubclass(cls, Service)):
+        if not (isinstance(cls, builtins.type) and issubclass(cls, Service)):
             raise DeclarationError(f"@data_resource must decorate a Service subclass, got "
                                    f"{cls!r}")
         _check_name(name, "data resource", where)

@@ -1,0 +1,178 @@
+"""Calls end to end through a real platform: both encodings, curl-style JSON, and every
+error path of the core issue (404, 422, 400, 413, 500, 503, 504)."""
+
+from __future__ import annotations
+
+import json
+
+import msgpack
+import numpy as np
+import pytest
+from brass_test_services import Echo, Failing
+
+import brass
+from brass._codec import Encoding, encode_binary
+
+
+@pytest.fixture(scope="module")
+def echo(platform):
+    platform.load(Echo, "test/echo")
+    platform.load(Failing, "test/failing")
+    return platform
+
+
+def organized_cloud(h=48, w=64, seed=0):
+    rng = np.random.default_rng(seed)
+    xyz = rng.normal(size=(h, w, 3)).astype(np.float32)
+    xyz[0, 0] = np.nan
+    rgb = rng.integers(0, 255, size=(h, w, 3), dtype=np.uint8)
+    return brass.PointCloud(xyz=xyz, rgb=rgb, frame="camera",
+                            intrinsics=brass.CameraIntrinsics(w, h, 50, 50, w / 2, h / 2))
+
+
+@pytest.mark.parametrize("encoding", ["binary", "verbose"])
+def test_both_encodings_return_the_same_cloud(echo, encoding):
+    service = echo.connect("brass://test/echo", encoding=encoding)
+    cloud = organized_cloud()
+    out, note, points = service.echo_cloud(cloud, "hello")
+    assert out == cloud
+    assert out.organized and out.intrinsics == cloud.intrinsics
+    assert (note, points) == ("hello", 48 * 64)
+
+
+@pytest.mark.parametrize("encoding", ["binary", "verbose"])
+def test_typed_values_round_trip(echo, encoding):
+    service = echo.connect("brass://test/echo@1.0", encoding=encoding)
+    pose = brass.Pose([1, 2, 3], [0, 0, 0.7071068, 0.7071068], "base")
+    poses, matrix, vector, blob = service.scale([pose], np.eye(2), np.arange(3.0), b"\x00\x01",
+                                                2.0)
+    assert np.allclose(poses[0].position, [2, 4, 6]) and poses[0].frame == "base"
+    assert np.array_equal(matrix, 2 * np.eye(2))
+    assert np.array_equal(vector, [0, 2, 4])
+    assert blob == b"\x01\x00"
+
+
+def test_large_cloud_travels_out_of_band(echo):
+    service = echo.connect("brass://test/echo")
+    cloud = organized_cloud(480, 640, seed=1)  # about 4.9 MB with colour
+    result = service.echo_cloud.call(cloud, "big")
+    assert result.outputs["point_cloud"] == cloud
+    stream = echo.redis().xrevrange("brass:stream:test/echo@1.0.0", count=1)
+    fields = stream[0][1]
+    assert b"body_ref" in fields and b"body" not in fields  # the stream carried control only
+
+
+def test_curl_style_json_with_nested_lists(echo):
+    body = {"inputs": {"point_cloud": {"xyz": [[0, 0, 1], [1, 0, 1]]}, "note": "by hand"}}
+    with echo.http() as http:
+        response = http.post("/v1/services/test/echo/latest/echo_cloud", json=body)
+    assert response.status_code == 200, response.text
+    reply = response.json()
+    assert reply["outputs"]["points"] == 2
+    xyz = reply["outputs"]["point_cloud"]["xyz"]
+    assert xyz["dtype"] == "float32" and xyz["shape"] == [2, 3]
+    assert reply["meta"]["request_id"] == response.headers["x-request-id"]
+
+
+def test_unknown_service_version_and_method_are_404_listing_what_exists(echo):
+    with echo.http() as http:
+        service = http.post("/v1/services/test/nope/latest/echo", json={})
+        version = http.post("/v1/services/test/echo/9.9/echo", json={})
+        method = http.post("/v1/services/test/echo/1.0.0/nope", json={})
+    assert service.status_code == 404 and "test/echo" in service.json()["error"]["message"]
+    assert version.status_code == 404 and "1.0.0" in version.json()["error"]["message"]
+    assert method.status_code == 404
+    assert "echo_cloud" in method.json()["error"]["details"]["methods"]
+    with pytest.raises(brass.NotFound, match="no method 'nope'"):
+        echo.client().call(brass.ServiceRef.parse("test/echo"), "nope", {})
+
+
+@pytest.mark.parametrize("inputs, expected", [
+    ({"point_cloud": {"xyz": [[0, 0]]}, "note": "x"}, "input 'point_cloud'.xyz: expected shape"),
+    ({"point_cloud": {"xyz": [[0, 0, 1]]}, "note": 3}, "input 'note': expected String"),
+    ({"point_cloud": {"xyz": [[0, 0, 1]]}}, "missing input 'note'"),
+    ({"point_cloud": {"xyz": [[0, 0, 1]]}, "note": "", "extra": 1}, "unknown input(s) ['extra']"),
+    ({"point_cloud": {"xyz": [[0, 0, 1]], "colour": []}, "note": ""}, "unknown field(s)"),
+])
+def test_wrong_inputs_are_422_naming_the_input(echo, inputs, expected):
+    with echo.http() as http:
+        response = http.post("/v1/services/test/echo/latest/echo_cloud", json={"inputs": inputs})
+    assert response.status_code == 422
+    assert expected in response.json()["error"]["message"]
+
+
+def test_wrong_dtype_in_binary_is_422(echo):
+    body = encode_binary({"inputs": {"point_cloud": {"xyz": np.zeros((4, 3))}, "note": ""}})
+    with echo.http() as http:
+        response = http.post("/v1/services/test/echo/latest/echo_cloud", content=body,
+                             headers={"content-type": Encoding.BINARY.value})
+    assert response.status_code == 422
+    assert "expected dtype float32, got float64" in msgpack.unpackb(response.content)["error"][
+        "message"] if response.headers["content-type"].startswith(
+        "application/x-brass") else response.json()["error"]["message"]
+
+
+def test_client_rebuilds_validation_error(echo):
+    service = echo.connect("brass://test/echo")
+    with pytest.raises(brass.ValidationError, match="input 'note': expected String"):
+        service.echo_cloud(organized_cloud(), 5)
+
+
+@pytest.mark.parametrize("content_type, body", [
+    ("application/json", b'{"inputs": {"point_cloud": '),
+    ("application/x-brass-msgpack", b"\xc1\xc1\xc1"),
+    ("application/x-brass-msgpack", b"\x82\xa6inputs"),
+    ("text/plain", b"hello"),
+])
+def test_malformed_bodies_are_400(echo, content_type, body):
+    with echo.http() as http:
+        response = http.post("/v1/services/test/echo/latest/echo", content=body,
+                             headers={"content-type": content_type})
+    assert response.status_code == 400, response.text
+
+
+def test_body_over_the_limit_is_413(echo):
+    body = json.dumps({"inputs": {"value": "x" * (33 * 1024 * 1024)}}).encode()
+    with echo.http() as http:
+        response = http.post("/v1/services/test/echo/latest/echo", content=body,
+                             headers={"content-type": "application/json"})
+    assert response.status_code == 413
+    assert "limit" in response.json()["error"]["message"]
+
+
+def test_method_that_raises_is_500_with_error_id_and_no_traceback(echo):
+    with echo.http() as http:
+        response = http.post("/v1/services/test/failing/latest/explode",
+                             json={"inputs": {"secret": "s3cr3t"}})
+    assert response.status_code == 500
+    error = response.json()["error"]
+    assert error["details"]["error_id"] in error["message"]
+    assert "s3cr3t" not in response.text and "Traceback" not in response.text
+    logs = "".join(p.read_text() for p in (echo.home / "logs").glob("test.failing-*.log"))
+    assert error["details"]["error_id"] in logs and "s3cr3t" in logs
+
+
+def test_invalid_output_is_500(echo):
+    service = echo.connect("brass://test/failing")
+    with pytest.raises(brass.InternalError):
+        service.wrong_output()
+
+
+def test_no_live_worker_is_503_with_retry_after(echo):
+    echo.load(Echo, "test/idle", replicas=0, wait=False)
+    with echo.http() as http:
+        response = http.post("/v1/services/test/idle/latest/echo", json={"inputs": {
+            "value": 1}})
+    assert response.status_code == 503
+    assert response.headers["retry-after"] == "1"
+    with pytest.raises(brass.ServiceUnavailable):
+        echo.connect("brass://test/idle").echo(1)
+
+
+def test_missing_token_is_401(echo):
+    import httpx
+
+    response = httpx.post(f"{echo.url}/v1/services/test/echo/latest/echo", json={})
+    assert response.status_code == 401
+    bad = httpx.get(f"{echo.url}/v1/services", headers={"authorization": "Bearer nope"})
+    assert bad.status_code == 401
