@@ -106,7 +106,11 @@ def start_platform(home: Path, extra_env: dict[str, str] | None = None,
             return None
 
     url = wait_for(ready, 60, what="brass up to be ready")
-    return Platform(url, (home / "token").read_text().strip(), home, process)
+    running = Platform(url, (home / "token").read_text().strip(), home, process)
+    if "--no-bundled" not in args:
+        wait_for(lambda: running.live_workers("brass/pointcloud_filter@1.0.0"), 60,
+                 what="the bundled point cloud filter's worker")
+    return running
 
 
 def stop_platform(platform: Platform) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import secrets
+import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -31,12 +32,13 @@ from brass_registry.datasets import FilesystemDatasetStore
 from brass_registry.identity import Action, TokenStore, authorize
 
 from . import calls, jobs
-from .broker import Broker
+from .broker import LIVENESS_WINDOW_MS, Broker
 from .metrics import GatewayMetrics
 from .settings import GatewaySettings
 from .state import GatewayState, make_payload_store
 
 log = logging.getLogger("brass.gateway")
+STALE_WORKER_MS = 60_000  # heartbeats older than this are forgotten
 API_DESCRIPTION = """Brass serves robotics algorithms as versioned services.
 
 Call a method with `POST /v1/services/{namespace}/{name}/{version}/{method}` and a body
@@ -206,7 +208,11 @@ def _install_routes(app: FastAPI, state: Any) -> None:
         authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
                   "workers")
         out: dict[str, list[str]] = {}
+        since = time.time() * 1000 - LIVENESS_WINDOW_MS
         async for key in s.redis.scan_iter(match=_keys.workers("*")):
             service = key.decode()[len(_keys.workers("")):]
-            out[service] = [w.decode() for w in await s.redis.zrange(key, 0, -1)]
+            await s.redis.zremrangebyscore(key, "-inf", since - STALE_WORKER_MS)
+            live = await s.redis.zrangebyscore(key, since, "+inf")
+            if live:
+                out[service] = sorted(w.decode() for w in live)
         return {"workers": out}

@@ -1,0 +1,93 @@
+"""What operators and users look at: health, readiness, metrics, OpenAPI docs, the CLIs."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import httpx
+import pytest
+
+
+def test_health_readiness_and_openapi(platform):
+    assert httpx.get(f"{platform.url}/healthz").json() == {"status": "ok"}
+    assert httpx.get(f"{platform.url}/readyz").json() == {"status": "ready"}
+    schema = httpx.get(f"{platform.url}/openapi.json").json()
+    assert "/v1/services/{ns}/{name}/{version}/{method}" in schema["paths"]
+    assert httpx.get(f"{platform.url}/docs").status_code == 200
+
+
+def test_metrics_count_calls_per_service_version_method(platform):
+    service = platform.connect("brass://brass/pointcloud_filter")
+    import brass
+
+    cloud = brass.PointCloud(xyz=[[0, 0, 0], [1, 1, 1]])
+    service.crop(cloud, [0, 0, 0], [0.5, 0.5, 0.5], False)
+    text = httpx.get(f"{platform.url}/metrics").text
+    line = next(line for line in text.splitlines() if line.startswith("brass_calls_total{")
+                and 'method="crop"' in line)
+    assert 'service="brass/pointcloud_filter"' in line and 'version="1.0.0"' in line
+    assert float(line.rsplit(" ", 1)[1]) >= 1
+    assert "brass_call_duration_seconds_bucket" in text
+    assert "brass_queue_in_flight" in text
+
+
+@pytest.mark.parametrize("args", [["--help"], ["up", "--help"], ["call", "--help"],
+                                  ["services", "--help"], ["dataset", "--help"]])
+def test_cli_help(args):
+    done = subprocess.run([sys.executable, "-m", "brass._cli", *args], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0 and "usage:" in done.stdout
+
+
+def test_load_service_help():
+    done = subprocess.run([sys.executable, "-c", "import sys; from brass._cli import "
+                           "load_service_main as m; sys.argv[0]='brass_load_service'; "
+                           "sys.exit(m())", "--help"], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0 and "--module" in done.stdout
+
+
+def _run(platform, *args):
+    env = {**os.environ, "BRASS_HOME": str(platform.home), "BRASS_URL": platform.url}
+    return subprocess.run([sys.executable, "-m", "brass._cli", *args], capture_output=True,
+                          text=True, env=env, timeout=120)
+
+
+def test_cli_services_and_call(platform):
+    listing = _run(platform, "services")
+    assert listing.returncode == 0 and "brass/pointcloud_filter" in listing.stdout
+    shown = _run(platform, "services", "brass/pointcloud_filter")
+    assert "crop(point_cloud: PointCloud" in shown.stdout
+    called = _run(platform, "call", "brass/pointcloud_filter", "crop",
+                  "-i", 'point_cloud={"xyz": [[0, 0, 0], [2, 2, 2]]}',
+                  "-i", "box_min=[-1, -1, -1]", "-i", "box_max=[1, 1, 1]",
+                  "-i", "organized=false")
+    assert called.returncode == 0, called.stderr
+    assert json.loads(called.stdout)["outputs"]["removed"] == 1
+
+
+def test_cli_reports_server_errors(platform):
+    failed = _run(platform, "call", "brass/pointcloud_filter", "crop", "-i", "point_cloud=1",
+                  "-i", "box_min=[0,0,0]", "-i", "box_max=[1,1,1]", "-i", "organized=false")
+    assert failed.returncode == 1
+    assert "ValidationError" in failed.stderr and "point_cloud" in failed.stderr
+
+
+def test_load_service_cli(platform):
+    env = {**os.environ, "BRASS_HOME": str(platform.home), "BRASS_URL": platform.url,
+           "PYTHONPATH": os.pathsep.join(sys.path)}
+    done = subprocess.run([sys.executable, "-c", "import sys; from brass._cli import "
+                           "load_service_main as m; sys.exit(m())", "test/cli_loaded",
+                           "--module", "brass_test_services:Echo", "--version", "3.1.4",
+                           "--replicas", "0"], capture_output=True, text=True, env=env,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "test/cli_loaded@3.1.4 loaded" in done.stdout
+    bad = subprocess.run([sys.executable, "-c", "import sys; from brass._cli import "
+                          "load_service_main as m; sys.exit(m())", "test/x", "--module",
+                          "no_such_module:Thing"], capture_output=True, text=True, env=env,
+                         timeout=120)
+    assert bad.returncode == 2 and "no_such_module" in bad.stderr
