@@ -68,6 +68,9 @@ class ProcessRuntime:
         if self.payload_dir is not None:
             command += ["--payload-dir", str(self.payload_dir)]
         env = {**os.environ, **self.extra_env, "PYTHONUNBUFFERED": "1"}
+        if manifest.runtime.path:
+            env["PYTHONPATH"] = os.pathsep.join(
+                p for p in (manifest.runtime.path, env.get("PYTHONPATH")) if p)
         with open(log_path, "ab") as log_file:
             process = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT,
                                        env=env, start_new_session=True,

@@ -25,6 +25,7 @@ from ._client import Client, MethodProxy, ServiceProxy
 from ._codec import encode_verbose
 from ._config import DEFAULT_PORT, BrassHome
 from ._exceptions import BrassError, DeclarationError
+from ._manifest import Runtime
 from ._references import DatasetRef, ServiceRef
 
 
@@ -270,6 +271,23 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def _import_root(cls: type) -> str | None:
+    """The folder from which ``cls``'s top-level package imports, for the worker's path."""
+    import inspect
+
+    module = sys.modules[cls.__module__]
+    try:
+        folder = Path(inspect.getfile(module)).resolve().parent
+    except TypeError:
+        return None
+    depth = cls.__module__.count(".") + (1 if Path(inspect.getfile(module)).name ==
+                                         "__init__.py" else 0)
+    for _ in range(depth):
+        folder = folder.parent
+    site = {Path(p).resolve() for p in sys.path if "site-packages" in p}
+    return None if folder in site else str(folder)
+
+
 def load_service_main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="brass_load_service",
@@ -290,9 +308,11 @@ def load_service_main(argv: list[str] | None = None) -> int:
     from ._worker import load_service_class
 
     ref = ServiceRef.parse(args.service)
+    sys.path.insert(0, os.getcwd())  # implementers load from their project folder
     try:
         cls = load_service_class(args.module)
-        manifest = build_manifest(cls, ref.namespace, ref.name, args.version)
+        manifest = build_manifest(cls, ref.namespace, ref.name, args.version,
+                                  Runtime(entry=args.module, path=_import_root(cls)))
     except (ImportError, AttributeError, TypeError, ValueError, DeclarationError) as exc:
         print(f"error: cannot load {args.module!r}: {exc}", file=sys.stderr)
         return 2

@@ -64,6 +64,7 @@ class Runtime(BaseModel):
     kind: RuntimeKind = RuntimeKind.PROCESS
     entry: str | None = None
     image: str | None = None
+    path: str | None = None  # process runtime: a directory to put on the worker's PYTHONPATH
 
     @model_validator(mode="after")
     def _one_target(self) -> Runtime:

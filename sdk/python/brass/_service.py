@@ -235,7 +235,7 @@ def build_manifest(cls: type, namespace: str, name: str, version: str | None = N
     return ServiceManifest(
         namespace=namespace, name=name,
         version=version or str(getattr(cls, "version", "0.1.0")),
-        doc=inspect.getdoc(cls) or "",
+        doc=inspect.cleandoc(cls.__dict__.get("__doc__") or ""),
         methods=[m.manifest(inspect.getdoc(getattr(cls, m.name)) or "") for m in methods],
         data_resources=resource_manifests(cls),
         runtime=runtime or Runtime(entry=entry))
