@@ -164,6 +164,16 @@ class Recorder(Service):
             f.write(text)
         return len(text)
 
+    @input(Int, "steps")
+    @output(Int, "version")
+    def checkpointed_then_fail(self, steps: int) -> int:
+        resource = self.data_resources["log"]
+        for step in range(steps):
+            with resource.open("records.txt", "a") as f:
+                f.write(f"step {step}\n")
+            resource.checkpoint()
+        raise RuntimeError("failing after checkpoints")
+
     @output(Int, "size")
     def fail_after_write(self) -> int:
         with self.data_resources["log"].open("records.txt", "a") as f:

@@ -91,3 +91,25 @@ def test_load_service_cli(platform):
                           "no_such_module:Thing"], capture_output=True, text=True, env=env,
                          timeout=120)
     assert bad.returncode == 2 and "no_such_module" in bad.stderr
+
+
+def test_metrics_show_queue_depth(platform):
+    from brass_test_services import Slow
+
+    platform.load(Slow, "test/queued")
+    service = platform.connect("brass://test/queued")
+    jobs = [service.sleep.submit(1.0, "") for _ in range(3)]
+
+    def gauges():
+        text = httpx.get(f"{platform.url}/metrics").text
+        lines = [line for line in text.splitlines() if 'service="test/queued"' in line]
+        values = {line.split("{")[0]: float(line.rsplit(" ", 1)[1]) for line in lines}
+        return values if values.get("brass_queue_depth", 0) >= 1 and values.get(
+            "brass_queue_running") == 1 else None
+
+    from conftest import wait_for
+
+    seen = wait_for(gauges, 30, interval_s=0.1, what="a queue in the metrics")
+    assert seen["brass_queue_depth"] >= 1
+    for job in jobs:
+        job.wait(timeout_s=60)

@@ -129,6 +129,9 @@ def test_writable_resource_commits_on_success_only(platform, dataset):
     with pytest.raises(brass.InternalError):
         service.fail_after_write()
     assert service.append("c", 0.0, "") == 2  # the failed call committed nothing
+    with pytest.raises(brass.InternalError):
+        service.checkpointed_then_fail(2)  # ... but checkpoints before a failure stay
+    assert service.append("d", 0.0, "") == 5
 
 
 def test_method_changing_the_instance_fails_with_statelessness_error(platform):

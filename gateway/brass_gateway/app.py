@@ -87,8 +87,10 @@ async def _start(settings: GatewaySettings) -> GatewayState:
     return state
 
 
-def _queue_depths(broker: Broker) -> dict[str, tuple[int, int]]:
-    return {service: (count, 0) for service, count in broker.in_flight.items()}
+def _queue_depths(broker: Broker) -> dict[str, tuple[int, int, int]]:
+    services = set(broker.in_flight) | set(broker.queue_depth)
+    return {s: (broker.in_flight.get(s, 0), *broker.queue_depth.get(s, (0, 0)))
+            for s in services}
 
 
 def error_response(exc: BrassError, request: Request) -> Response:

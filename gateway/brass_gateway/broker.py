@@ -16,6 +16,7 @@ from brass._exceptions import DeadlineExceeded, ServiceUnavailable
 log = logging.getLogger("brass.gateway.broker")
 LIVENESS_WINDOW_MS = 3000
 LIVENESS_CACHE_S = 0.5
+QUEUE_REFRESH_S = 1.0
 
 
 @dataclass
@@ -34,15 +35,37 @@ class Broker:
         self._flush_task: asyncio.Task[None] | None = None
         self._dispatcher: asyncio.Task[None] | None = None
         self._live: dict[str, float] = {}
+        self._watcher: asyncio.Task[None] | None = None
         self.in_flight: dict[str, int] = {}
+        self.queue_depth: dict[str, tuple[int, int]] = {}  # service -> (queued, running)
 
     async def start(self) -> None:
         self._dispatcher = asyncio.create_task(self._dispatch())
+        self._watcher = asyncio.create_task(self._watch_queues())
 
     async def stop(self) -> None:
-        if self._dispatcher:
-            self._dispatcher.cancel()
+        for task in (self._dispatcher, self._watcher):
+            if task:
+                task.cancel()
         await self.redis.delete(self.reply_stream)
+
+    async def _watch_queues(self) -> None:
+        """Refresh queue depths for /metrics: answered entries are deleted, so a stream's
+        length is what waits or runs, and the group's pending count is what runs."""
+        prefix = _keys.stream("")
+        while True:
+            try:
+                depths = {}
+                async for key in self.redis.scan_iter(match=_keys.stream("*"), count=500):
+                    length = await self.redis.xlen(key)
+                    pending = (await self.redis.xpending(key, _keys.GROUP))["pending"]
+                    depths[key.decode()[len(prefix):]] = (max(length - pending, 0), pending)
+                self.queue_depth = depths
+            except asyncio.CancelledError:
+                raise
+            except Exception:
+                log.debug("queue depth refresh failed", exc_info=True)
+            await asyncio.sleep(QUEUE_REFRESH_S)
 
     # -- sending
     async def enqueue(self, service: str, fields: dict[str, Any]) -> None:

@@ -13,7 +13,7 @@ LABELS = ("service", "version", "method")
 
 
 class GatewayMetrics:
-    def __init__(self, queue_depths: Callable[[], dict[str, tuple[int, int]]]) -> None:
+    def __init__(self, queue_depths: Callable[[], dict[str, tuple[int, int, int]]]) -> None:
         self.registry = CollectorRegistry(auto_describe=True)
         self.calls = Counter("brass_calls_total", "Calls answered, by status code",
                              (*LABELS, "status"), registry=self.registry)
@@ -34,19 +34,23 @@ class GatewayMetrics:
 
 
 class _QueueCollector(Collector):
-    def __init__(self, depths: Callable[[], dict[str, tuple[int, int]]]) -> None:
+    def __init__(self, depths: Callable[[], dict[str, tuple[int, int, int]]]) -> None:
         self.depths = depths
 
     def collect(self) -> Iterable[GaugeMetricFamily]:
-        waiting = GaugeMetricFamily("brass_queue_in_flight",
-                                    "Calls this gateway sent and awaits, per service version",
-                                    labels=("service", "version"))
-        pending = GaugeMetricFamily("brass_queue_pending",
-                                    "Entries delivered to workers and not yet acknowledged",
-                                    labels=("service", "version"))
-        for service, (in_flight, unacked) in sorted(self.depths().items()):
+        families = {
+            "in_flight": GaugeMetricFamily(
+                "brass_queue_in_flight", "Calls this gateway sent and still awaits",
+                labels=("service", "version")),
+            "queued": GaugeMetricFamily(
+                "brass_queue_depth", "Requests waiting in the stream for a worker",
+                labels=("service", "version")),
+            "running": GaugeMetricFamily(
+                "brass_queue_running", "Requests delivered to a worker and not yet answered",
+                labels=("service", "version")),
+        }
+        for service, values in sorted(self.depths().items()):
             name, _, version = service.partition("@")
-            waiting.add_metric((name, version), in_flight)
-            pending.add_metric((name, version), unacked)
-        yield waiting
-        yield pending
+            for family, value in zip(families.values(), values):
+                family.add_metric((name, version), value)
+        yield from families.values()

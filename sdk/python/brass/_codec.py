@@ -86,7 +86,7 @@ def encode_binary(tree: Any) -> bytes:
     for array in arrays:
         pad = (-(offset + 5)) % _ALIGN
         parts.append(bytes([_NIL]) * pad + struct.pack(">BI", _BIN32, array.nbytes))
-        parts.append(memoryview(np.ascontiguousarray(array)).cast("B"))
+        parts.append(_raw_bytes(array))
         offset += pad + 5 + array.nbytes
     return b"".join(parts)
 
@@ -98,6 +98,11 @@ def _little_endian(array: np.ndarray) -> np.ndarray:
     if array.dtype.byteorder == ">":
         return array.astype(array.dtype.newbyteorder("<"))
     return array
+
+
+def _raw_bytes(array: np.ndarray) -> memoryview:
+    """The array's bytes in C order, without a copy when it is contiguous already."""
+    return memoryview(np.ascontiguousarray(array).reshape(-1).view(np.uint8))
 
 
 def decode_binary(body: bytes | bytearray | memoryview) -> Any:
@@ -187,6 +192,7 @@ def _read_array(buffer: Any, position: int, dtype: str,
                               f"needs {count * itemsize} bytes, got {length}")
     array = np.frombuffer(buffer, dtype=np.dtype(dtype).newbyteorder("<"), count=count,
                           offset=start).reshape(shape)
+    array.flags.writeable = False  # a view of the caller's buffer, whatever its kind
     return array, start + length
 
 
@@ -212,7 +218,7 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         array = _little_endian(obj)
         return {"dtype": array.dtype.name, "shape": list(array.shape),
-                "data": base64.b64encode(np.ascontiguousarray(array).data).decode()}
+                "data": base64.b64encode(_raw_bytes(array)).decode()}
     if isinstance(obj, (bytes, bytearray, memoryview)):
         return {"base64": base64.b64encode(obj).decode()}
     if isinstance(obj, np.generic):

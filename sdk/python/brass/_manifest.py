@@ -11,6 +11,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ._exceptions import BadRequest
 from ._references import ServiceRef, Version
 
 MANIFEST_SCHEMA = 1
@@ -89,11 +90,17 @@ class ServiceManifest(BaseModel):
     @field_validator("version")
     @classmethod
     def _semver(cls, value: str) -> str:
-        return str(Version.parse(value))
+        try:
+            return str(Version.parse(value))
+        except BadRequest as exc:  # pydantic reports ValueErrors as validation errors
+            raise ValueError(exc.message) from None
 
     @model_validator(mode="after")
     def _reference(self) -> ServiceManifest:
-        ServiceRef.parse(f"{self.namespace}/{self.name}@{self.version}")
+        try:
+            ServiceRef.parse(f"{self.namespace}/{self.name}@{self.version}")
+        except BadRequest as exc:
+            raise ValueError(exc.message) from None
         return self
 
     @property

@@ -12,6 +12,7 @@ import io
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path, PurePosixPath
@@ -94,6 +95,18 @@ class WritableResource(DataResource):
 
     changes: dict[str, Change] = field(default_factory=dict)
     scratch: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="brass-rw-")))
+    # Set by the worker: commits a change-set and returns (new version, its local root).
+    committer: Callable[[list[Change]], tuple[int, Path]] | None = None
+
+    def checkpoint(self) -> int:
+        """Commit the changes so far as a new dataset version, so the progress of long work
+        survives a later failure; the call goes on from that version."""
+        if self.committer is None:
+            raise Forbidden(f"data resource {self.name!r} cannot commit outside a call")
+        if self.changes:
+            self.version, self.root = self.committer(list(self.changes.values()))
+            self.changes = {}
+        return self.version
 
     def _current(self, rel: str) -> Path | None:
         change = self.changes.get(rel)
@@ -133,18 +146,29 @@ class WritableResource(DataResource):
         os.close(fd)
         return Path(name)
 
+    def _content(self, rel: str) -> bytes | None:
+        """What the file holds now for this call: base, plus this call's changes."""
+        if not self.exists(rel):
+            return None
+        with self.open(rel, "rb") as f:
+            return bytes(f.read())
+
     def _open_write(self, rel: str, mode: str) -> IO[Any]:
         target = self._scratch_file()
         if "+" in mode and "w" not in mode:
-            current = self._current(rel)
+            current = self._content(rel)
             if current is not None:
-                shutil.copyfile(current, target)
+                target.write_bytes(current)
         self.changes[rel] = Change(ChangeKind.WRITE, rel, target)
         return open(target, mode.replace("x", "w"))
 
     def _open_append(self, rel: str, mode: str) -> IO[Any]:
         change = self.changes.get(rel)
-        if change is None or change.kind is ChangeKind.DELETE:
+        if change is not None and change.kind is ChangeKind.DELETE:
+            # Removed earlier in this call: the file starts again from nothing.
+            change = Change(ChangeKind.WRITE, rel, self._scratch_file())
+            self.changes[rel] = change
+        elif change is None:
             change = Change(ChangeKind.APPEND, rel, self._scratch_file())
             self.changes[rel] = change
         return open(change.source, mode)  # type: ignore[arg-type]

@@ -66,6 +66,9 @@ def _method_spec(func: Any, decorator: str) -> MethodSpec:
     if not inspect.isfunction(func):
         raise DeclarationError(f"@{decorator} must decorate a method (a def inside a Service),"
                                f" got {func!r}")
+    if getattr(func, _STARTUP_ATTR, False):
+        raise DeclarationError(f"method {func.__name__!r}: @startup cannot also be a served "
+                               "method")
     spec = getattr(func, _METHOD_ATTR, None)
     if spec is None:
         if func.__name__.startswith("_") or func.__name__ in RESERVED_METHOD_NAMES:

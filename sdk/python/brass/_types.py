@@ -220,7 +220,9 @@ def _unit_quaternion(value: Any, where: str) -> np.ndarray:
     if abs(norm - 1.0) > 1e-3:
         raise ValidationError(f"{where}: expected a unit quaternion (x, y, z, w), got norm "
                               f"{norm:.4g}")
-    return quat / norm
+    # Re-normalising a quaternion that is unit to rounding would change its last bits, so
+    # values would not survive a round trip exactly.
+    return quat if abs(norm - 1.0) < 1e-12 else quat / norm
 
 
 @dataclass(frozen=True, eq=False)

@@ -46,6 +46,7 @@ log = logging.getLogger("brass.worker")
 FAST_CALL_S = 0.002
 BROKER_LOST_EXIT_S = 10.0
 
+# Answered entries are deleted, so a stream's length is its queue depth (waiting + running).
 # KEYS: done, stream, reply stream ('' for none), job hash ('' for none)
 # ARGV: group, entry id, worker id, done ttl, status, body, body ref, request id, maxlen, state
 _FINISH = """
@@ -61,9 +62,11 @@ if redis.call('SET', KEYS[1], ARGV[3], 'NX', 'EX', ARGV[4]) then
                'updated', ARGV[11])
   end
   redis.call('XACK', KEYS[2], ARGV[1], ARGV[2])
+  redis.call('XDEL', KEYS[2], ARGV[2])
   return 1
 end
 redis.call('XACK', KEYS[2], ARGV[1], ARGV[2])
+redis.call('XDEL', KEYS[2], ARGV[2])
 return 0
 """
 
@@ -238,6 +241,7 @@ class Worker:
         job_key = _keys.job(rid) if fields.get(_keys.F_JOB) == b"1" else ""
         if self.redis.exists(_keys.done(rid)):
             self.redis.xack(self.stream, _keys.GROUP, entry_id)
+            self.redis.xdel(self.stream, entry_id)
             return
         status, tree = self._execute(rid, fields, job_key)
         self._finish(entry_id, rid, fields, job_key, status, tree)
@@ -352,12 +356,22 @@ class Worker:
             version = store.resolve(DatasetRef.parse(f"{target['dataset']}@{target['version']}"))
             root = materializer.materialize(version)
             if target.get("writable"):
-                writable[name] = WritableResource(name, str(version.qualified_name),
-                                                  version.version, root, writable=True)
+                resource = WritableResource(name, str(version.qualified_name),
+                                            version.version, root, writable=True)
+                resource.committer = self._committer(resource)
+                writable[name] = resource
             else:
                 readonly[name] = DataResource(name, version.qualified_name, version.version,
                                               root)
         return readonly, writable
+
+    def _committer(self, resource: WritableResource) -> Any:
+        def commit(changes: list[Any]) -> tuple[int, Path]:
+            store, materializer = self._dataset_access()
+            version = store.commit(resource.dataset, resource.version, changes,
+                                   message=f"checkpoint of {self.config.service}")
+            return version.version, materializer.materialize(version)
+        return commit
 
     def _commit(self, writable: dict[str, WritableResource], rid: str) -> dict[str, int]:
         committed = {}
@@ -368,6 +382,8 @@ class Worker:
                                        list(resource.changes.values()),
                                        message=f"call {rid} of {self.config.service}")
                 committed[name] = version.version
+            else:
+                committed[name] = resource.version  # a checkpoint may have moved it
         return committed
 
     # -- the reply
