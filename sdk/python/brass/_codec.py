@@ -102,7 +102,7 @@ def _little_endian(array: np.ndarray) -> np.ndarray:
 
 def _raw_bytes(array: np.ndarray) -> memoryview:
     """The array's bytes in C order, without a copy when it is contiguous already."""
-    return memoryview(np.ascontiguousarray(array).reshape(-1).view(np.uint8))
+    return memoryview(np.ascontiguousarray(array).reshape(-1).view(np.uint8))  # type: ignore[arg-type]
 
 
 def decode_binary(body: bytes | bytearray | memoryview) -> Any:

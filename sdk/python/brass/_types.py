@@ -21,15 +21,20 @@ from ._arrays import as_array, check_finite, check_shape, describe
 from ._exceptions import ValidationError
 
 
-class BrassType:
+class _BrassTypeMeta(type):
+    """Gives every Brass type its array form ``T[...]`` (a metaclass, so that type checkers
+    understand the subscription too)."""
+
+    def __getitem__(cls, item: Any) -> ArrayOf:
+        if item is not Ellipsis:
+            raise TypeError(f"{cls.__name__}[...] is the only array form, got {item!r}")
+        return ArrayOf(cls)  # type: ignore[arg-type]
+
+
+class BrassType(metaclass=_BrassTypeMeta):
     """Base of every declarable type; subclasses define the three conversions."""
 
     type_name: ClassVar[str]
-
-    def __class_getitem__(cls, item: Any) -> ArrayOf:
-        if item is not Ellipsis:
-            raise TypeError(f"{cls.__name__}[...] is the only array form, got {item!r}")
-        return ArrayOf(cls)
 
     @classmethod
     def validate(cls, value: Any, where: str) -> Any:
@@ -372,9 +377,10 @@ class CameraIntrinsics(BrassType):
                               default_dtype="float64")
         check_shape(distortion, f"{where}.distortion", (None,))
         try:
+            fx, fy, cx, cy = (Float.validate(f[k], f"{where}.{k}") for k in
+                              ("fx", "fy", "cx", "cy"))
             return cls(Int.validate(f["width"], f"{where}.width"),
-                       Int.validate(f["height"], f"{where}.height"),
-                       *(Float.validate(f[k], f"{where}.{k}") for k in ("fx", "fy", "cx", "cy")),
+                       Int.validate(f["height"], f"{where}.height"), fx, fy, cx, cy,
                        distortion=tuple(distortion.tolist()))
         except ValidationError as exc:
             raise ValidationError(f"{where}: {exc.message}") from None
@@ -657,10 +663,9 @@ class Mesh(BrassType):
 TypeSpec = type[BrassType] | ArrayOf
 
 SCALAR_TYPES: tuple[type[BrassType], ...] = (String, Int, Float, Bool, Bytes, Json)
-ALL_TYPES: dict[str, type[BrassType]] = {
-    t.type_name: t for t in (*SCALAR_TYPES, Vector, Matrix, Pose, Transform, CameraIntrinsics,
-                             Image, DepthImage, PointCloud, Mesh)
-}
+_STRUCTURED: tuple[type[BrassType], ...] = (Vector, Matrix, Pose, Transform, CameraIntrinsics,
+                                            Image, DepthImage, PointCloud, Mesh)
+ALL_TYPES: dict[str, type[BrassType]] = {t.type_name: t for t in SCALAR_TYPES + _STRUCTURED}
 
 
 def as_type_spec(declared: Any) -> TypeSpec:

@@ -212,7 +212,7 @@ class Worker:
                 inflight = list(self.inflight)
                 if inflight:  # keep entries we hold from looking abandoned
                     self.redis.xclaim(self.stream, _keys.GROUP, self.config.worker_id, 0,
-                                      inflight, justid=True)
+                                      inflight, justid=True)  # type: ignore[arg-type]
             except Exception:  # the broker may blink; the next beat retries
                 log.warning("heartbeat failed", exc_info=True)
             self.stopping.wait(self.config.heartbeat_s)
@@ -223,7 +223,7 @@ class Worker:
         count = self.config.batch if self.call_time_ema_s < FAST_CALL_S else 1
         reply = self.redis.xreadgroup(_keys.GROUP, self.config.worker_id, {self.stream: ">"},
                                       count=count, block=1000)
-        return [e for _, entries in reply for e in entries] if reply else []
+        return [e for _, entries in reply for e in entries] if reply else []  # type: ignore
 
     def _claim_abandoned(self) -> list[tuple[bytes, dict[bytes, bytes]]]:
         idle_ms = int(self.config.visibility_timeout_s * 1000)

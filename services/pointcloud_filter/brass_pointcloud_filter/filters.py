@@ -440,11 +440,12 @@ def apply_mask(mask: np.ndarray, arrays: Mapping[str, np.ndarray | None],
 
 def _check_mask_inputs(mask: np.ndarray,
                        arrays: Mapping[str, np.ndarray | None]) -> tuple[np.ndarray, np.ndarray]:
-    if arrays.get("xyz") is None:
+    given = arrays.get("xyz")
+    if given is None:
         raise FilterInputError(
             f"arrays: expected an 'xyz' entry, got keys {sorted(arrays)}"
         )
-    xyz = _check_xyz(arrays["xyz"])
+    xyz = _check_xyz(given)
     keep = np.asarray(mask)
     if keep.dtype != np.bool_ or keep.shape != xyz.shape[:-1]:
         raise FilterInputError(
