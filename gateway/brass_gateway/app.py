@@ -22,6 +22,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Route
 
 from brass import _keys
 from brass._codec import Encoding, encode
@@ -38,6 +39,7 @@ from .settings import GatewaySettings
 from .state import GatewayState, make_payload_store
 
 log = logging.getLogger("brass.gateway")
+CALL_PATH = "/v1/services/{ns}/{name}/{version}/{method}"
 STALE_WORKER_MS = 60_000  # heartbeats older than this are forgotten
 API_DESCRIPTION = """Brass serves robotics algorithms as versioned services.
 
@@ -77,7 +79,7 @@ async def _start(settings: GatewaySettings) -> GatewayState:
     sync_redis = redis_sync.Redis.from_url(settings.redis_url)
     catalog = CachedCatalog(redis)
     await catalog.start()
-    broker = Broker(redis, settings.gateway_id)
+    broker = Broker(redis, settings.gateway_id, settings.redis_url)
     await broker.start()
     state = GatewayState(settings=settings, redis=redis, catalog=catalog, broker=broker,
                          payloads=make_payload_store(settings, sync_redis),
@@ -185,7 +187,7 @@ def _install_routes(app: FastAPI, state: Any) -> None:
                   ref.qualified_name)
         return (await s.catalog.resolve(ref)).public_view()
 
-    @app.post("/v1/services/{ns}/{name}/{version}/{method}", tags=["calls"],
+    @app.post(CALL_PATH, tags=["calls"],
               summary="Call a method",
               openapi_extra={"requestBody": {"content": {
                   "application/json": {"schema": {"type": "object", "properties": {
@@ -195,6 +197,17 @@ def _install_routes(app: FastAPI, state: Any) -> None:
                                                              "format": "binary"}}}}})
     async def call(ns: str, name: str, version: str, method: str, request: Request) -> Response:
         return await calls.handle_call(state(), request, ns, name, version, method)
+
+    async def call_fast(request: Request) -> Response:
+        params = request.path_params
+        return await calls.handle_call(state(), request, params["ns"], params["name"],
+                                       params["version"], params["method"])
+
+    # The hot path as a plain Starlette route in front of the documented FastAPI one:
+    # FastAPI's per-request parameter and dependency solving costs more than a small call's
+    # whole routing through the broker. The FastAPI route stays for the OpenAPI schema.
+    app.router.routes.insert(0, Route(CALL_PATH, call_fast, methods=["POST"],
+                                      include_in_schema=False))
 
     @app.get("/v1/jobs/{job_id}", tags=["jobs"], summary="State, progress and result of a job")
     async def get_job(job_id: str, request: Request) -> Response:

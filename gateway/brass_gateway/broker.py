@@ -13,10 +13,16 @@ from typing import Any
 from brass import _keys
 from brass._exceptions import DeadlineExceeded, ServiceUnavailable
 
+from .resp import RespConnection
+
 log = logging.getLogger("brass.gateway.broker")
 LIVENESS_WINDOW_MS = 3000
 LIVENESS_CACHE_S = 0.5
 QUEUE_REFRESH_S = 1.0
+
+
+def _flat(fields: dict[str, Any]) -> list[Any]:
+    return [item for pair in fields.items() for item in pair]
 
 
 @dataclass
@@ -27,8 +33,10 @@ class Reply:
 
 
 class Broker:
-    def __init__(self, redis: Any, gateway_id: str) -> None:
+    def __init__(self, redis: Any, gateway_id: str, redis_url: str) -> None:
         self.redis = redis
+        self.redis_url = redis_url
+        self._sender: RespConnection | None = None
         self.reply_stream = _keys.replies(gateway_id)
         self.waiting: dict[str, asyncio.Future[Reply]] = {}
         self._outbox: list[tuple[str, dict[str, Any], asyncio.Future[None]]] = []
@@ -40,6 +48,7 @@ class Broker:
         self.queue_depth: dict[str, tuple[int, int]] = {}  # service -> (queued, running)
 
     async def start(self) -> None:
+        self._sender = await RespConnection.open(self.redis_url)
         self._dispatcher = asyncio.create_task(self._dispatch())
         self._watcher = asyncio.create_task(self._watch_queues())
 
@@ -47,6 +56,8 @@ class Broker:
         for task in (self._dispatcher, self._watcher):
             if task:
                 task.cancel()
+        if self._sender is not None:
+            self._sender.close()
         await self.redis.delete(self.reply_stream)
 
     async def _watch_queues(self) -> None:
@@ -80,20 +91,27 @@ class Broker:
     async def _flush(self) -> None:
         await asyncio.sleep(0)  # let the other requests of this loop iteration join
         batch, self._outbox = self._outbox, []
-        pipe = self.redis.pipeline(transaction=False)
-        for stream, fields, _ in batch:
-            pipe.xadd(stream, fields)
+        commands = [("XADD", stream, "*", *_flat(fields)) for stream, fields, _ in batch]
         try:
-            await pipe.execute()
+            results = await (await self._connection()).pipeline(commands)
         except Exception as exc:
-            for _, _, done in batch:
-                done.set_exception(exc) if not done.done() else None
-            return
-        for _, _, done in batch:
-            if not done.done():
+            results = [exc] * len(batch)
+        for (_, _, done), result in zip(batch, results):
+            if done.done():
+                continue
+            if isinstance(result, Exception):
+                done.set_exception(ServiceUnavailable(
+                    f"the broker did not take the request ({result}); retry shortly",
+                    retry_after=1))
+            else:
                 done.set_result(None)
         if self._outbox:
             self._flush_task = asyncio.create_task(self._flush())
+
+    async def _connection(self) -> RespConnection:
+        if self._sender is None or self._sender.closed.is_set():
+            self._sender = await RespConnection.open(self.redis_url)
+        return self._sender
 
     async def call(self, service: str, request_id: str, fields: dict[str, Any],
                    timeout_s: float) -> Reply:
@@ -114,21 +132,26 @@ class Broker:
 
     # -- receiving
     async def _dispatch(self) -> None:
-        last = "$"
+        last: Any = "$"
+        connection: RespConnection | None = None
         while True:
             try:
-                result = await self.redis.xread({self.reply_stream: last}, count=1000,
-                                                block=1000)
+                if connection is None or connection.closed.is_set():
+                    connection = await RespConnection.open(self.redis_url)
+                result = await connection.execute("XREAD", "COUNT", 1000, "BLOCK", 1000,
+                                                  "STREAMS", self.reply_stream, last)
             except asyncio.CancelledError:
+                if connection is not None:
+                    connection.close()
                 raise
             except Exception:
                 log.warning("reading replies failed; retrying", exc_info=True)
                 await asyncio.sleep(0.2)
                 continue
             for _, entries in result or []:
-                for entry_id, fields in entries:
+                for entry_id, flat in entries:
                     last = entry_id
-                    self._deliver(fields)
+                    self._deliver(dict(zip(flat[::2], flat[1::2])))
 
     def _deliver(self, fields: dict[bytes, bytes]) -> None:
         rid = fields[b"id"].decode()

@@ -31,9 +31,12 @@ log = logging.getLogger("brass.gateway")
 BODY_KEYS = {"inputs", "data_mapping", "timeout_s"}
 
 
-def request_id(request: Request) -> str:
+def request_id(request: Request) -> tuple[str, bool]:
+    """The call's id, and whether the client chose it (a retry may reuse it)."""
     given = request.headers.get("x-request-id", "")
-    return given if 8 <= len(given) <= 64 and given.isalnum() else secrets.token_hex(12)
+    if 8 <= len(given) <= 64 and given.isalnum():
+        return given, True
+    return secrets.token_hex(12), False
 
 
 def reply_encoding(request: Request, sent: Encoding) -> Encoding:
@@ -128,11 +131,11 @@ def resolve_mapping(state: GatewayState, manifest: ServiceManifest, mapping: Any
 async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
                       version: str, method: str) -> Response:
     started = time.perf_counter()
-    rid = request_id(request)
+    rid, chosen = request_id(request)
     labels = (f"{ns}/{name}", version, method)
     status = 500
     try:
-        response = await _call(state, request, rid, ns, name, version, method)
+        response = await _call(state, request, rid, chosen, ns, name, version, method)
         status = response.status_code
         labels = (f"{ns}/{name}", response.headers.get("x-brass-version", version), method)
         return response
@@ -147,8 +150,8 @@ async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
                                 "duration_ms": round(elapsed * 1000, 3)})
 
 
-async def _call(state: GatewayState, request: Request, rid: str, ns: str, name: str,
-                version: str, method: str) -> Response:
+async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool, ns: str,
+                name: str, version: str, method: str) -> Response:
     identity = await state.identify(request.headers.get("authorization"))
     ref = ServiceRef.parse(f"{ns}/{name}@{version}")
     authorize(identity, Action.CALL, ref.qualified_name)
@@ -173,6 +176,8 @@ async def _call(state: GatewayState, request: Request, rid: str, ns: str, name: 
     fields = {_keys.F_ID: rid, _keys.F_METHOD: method, _keys.F_MAPPING: json.dumps(mapping),
               _keys.F_IDENTITY: identity.name,
               _keys.F_DEADLINE: int((time.time() + timeout_s) * 1000)}
+    if chosen_id or mode == "job":
+        fields[_keys.F_MAY_REPEAT] = "1"  # the worker checks it was not answered already
     if len(forward) > INLINE_LIMIT:
         fields[_keys.F_BODY_REF] = state.payloads.put(forward)
     else:

@@ -59,7 +59,8 @@ def registry_router(controller: ReplicaController | None,
             controller.set_desired(manifest, body.replicas)
         return {"service": str(manifest.ref), "created": created, "replicas": body.replicas}
 
-    @router.post("/v1/services/{ns}/{name}/{version}/replicas",
+    # PUT, not POST: POST on this path is a call of a method named 'replicas'.
+    @router.put("/v1/services/{ns}/{name}/{version}/replicas",
                  summary="Set the number of replicas of a version")
     async def set_replicas(ns: str, name: str, version: str, body: ReplicasRequest,
                            request: Request) -> dict[str, Any]:

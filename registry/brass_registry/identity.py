@@ -40,6 +40,12 @@ class Identity:
 ANONYMOUS = Identity("anonymous", frozenset({Action.CALL.value, Action.DATASET_READ.value}))
 
 
+# A gateway remembers what a token resolved to for a few seconds: one Redis round trip per
+# call would cost more than the rest of authentication. Revocation takes effect after this.
+IDENTITY_CACHE_S = 5.0
+IDENTITY_CACHE_SIZE = 10_000
+
+
 def token_digest(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
@@ -54,6 +60,7 @@ class TokenStore:
 
     def __init__(self, redis: Any) -> None:
         self.redis = redis
+        self._cache: dict[str, tuple[float, Identity | None]] = {}
 
     @staticmethod
     def _record(name: str, scopes: set[str]) -> str:
@@ -70,11 +77,21 @@ class TokenStore:
     async def identify(self, token: str | None) -> Identity | None:
         if not token:
             return None
-        raw = await self.redis.hget(_keys.TOKENS, token_digest(token))
-        if raw is None:
-            return None
-        record = json.loads(raw)
-        return Identity(record["name"], frozenset(record["scopes"]))
+        digest = token_digest(token)
+        cached = self._cache.get(digest)
+        now = time.monotonic()
+        if cached is not None and cached[0] > now:
+            return cached[1]
+        raw = await self.redis.hget(_keys.TOKENS, digest)
+        identity = None
+        if raw is not None:
+            record = json.loads(raw)
+            identity = Identity(record["name"], frozenset(record["scopes"]))
+        if len(self._cache) >= IDENTITY_CACHE_SIZE:
+            self._cache.clear()
+        # Unknown tokens are cached too, so a flood of bad tokens cannot hammer Redis.
+        self._cache[digest] = (now + IDENTITY_CACHE_S, identity)
+        return identity
 
 
 def authorize(identity: Identity | None, action: Action, resource: str) -> Identity:

@@ -44,6 +44,7 @@ from ._service import MethodSpec, Service, method_specs, startup_methods
 
 log = logging.getLogger("brass.worker")
 FAST_CALL_S = 0.002
+FLUSH_AFTER_S = 0.001
 BROKER_LOST_EXIT_S = 10.0
 
 # Answered entries are deleted, so a stream's length is its queue depth (waiting + running).
@@ -146,7 +147,7 @@ class Worker:
         self.pool = InstancePool(self.cls, config.max_instances)
         self.payloads: PayloadStore = (FilePayloadStore(config.payload_dir)
                                        if config.payload_dir else RedisPayloadStore(self.redis))
-        self.finish_script = self.redis.register_script(_FINISH)
+        self.finish_sha = self.redis.script_load(_FINISH)
         self.stopping = threading.Event()
         self.inflight: list[str] = []  # entries read but not yet answered
         self.call_time_ema_s = 0.0
@@ -162,14 +163,18 @@ class Worker:
         log.info("worker %s serving %s", self.config.worker_id, self.config.service)
         last_claim = 0.0
         broker_lost_since: float | None = None
+        ready: list[_Finish] = []  # answers not yet written: they go with the next read
         try:
             while not self.stopping.is_set():
-                entries = []
+                claimed, entries = [], []
                 try:
                     if time.monotonic() - last_claim > self.config.visibility_timeout_s / 2:
-                        entries += self._claim_abandoned()
+                        self._flush(ready)
+                        ready = []
+                        claimed = self._claim_abandoned()
                         last_claim = time.monotonic()
-                    entries += self._read_new()
+                    entries = self._flush(ready, then_read=True)
+                    ready = []
                     broker_lost_since = None
                 except redis_lib.ConnectionError:
                     broker_lost_since = broker_lost_since or time.monotonic()
@@ -178,18 +183,13 @@ class Worker:
                         return
                     self.stopping.wait(0.5)
                     continue
-                self.inflight = [e[0].decode() for e in entries]
-                for entry_id, fields in entries:
-                    if self.stopping.is_set():
-                        break  # left pending: another worker claims it
-                    started = time.monotonic()
-                    self.handle(entry_id, fields)
-                    self.inflight.remove(entry_id.decode())
-                    self.call_time_ema_s += 0.2 * (time.monotonic() - started
-                                                   - self.call_time_ema_s)
-                self.inflight = []
+                if claimed:
+                    ready += self.handle_batch(claimed, redelivered=True)
+                if entries:
+                    ready += self.handle_batch(entries)
         finally:
             with contextlib.suppress(redis_lib.RedisError):
+                self._flush(ready)
                 self.redis.zrem(_keys.workers(self.config.service), self.config.worker_id)
 
     def stop(self, *_: Any) -> None:
@@ -217,13 +217,10 @@ class Worker:
                 log.warning("heartbeat failed", exc_info=True)
             self.stopping.wait(self.config.heartbeat_s)
 
-    def _read_new(self) -> list[tuple[bytes, dict[bytes, bytes]]]:
+    def _read_count(self) -> int:
         # Batches only pay off for quick calls; a slow call holding 15 more requests would
         # starve the other replicas, so slow services read one entry at a time.
-        count = self.config.batch if self.call_time_ema_s < FAST_CALL_S else 1
-        reply = self.redis.xreadgroup(_keys.GROUP, self.config.worker_id, {self.stream: ">"},
-                                      count=count, block=1000)
-        return [e for _, entries in reply for e in entries] if reply else []  # type: ignore
+        return self.config.batch if self.call_time_ema_s < FAST_CALL_S else 1
 
     def _claim_abandoned(self) -> list[tuple[bytes, dict[bytes, bytes]]]:
         idle_ms = int(self.config.visibility_timeout_s * 1000)
@@ -235,16 +232,51 @@ class Worker:
         return claimed
 
     # -- one request
+    def handle_batch(self, entries: list[tuple[bytes, dict[bytes, bytes]]],
+                     redelivered: bool = False) -> list[_Finish]:
+        """Answer a batch read from the stream. Only requests that may have been answered
+        already (redelivered ones, and ids the client chose) are checked first, in one round
+        trip; the replies of quick calls are written together, and a slow call flushes what
+        is ready first, so no caller waits for another's work. Returns the answers not yet
+        written."""
+        self.inflight += [e[0].decode() for e in entries]
+        batch = [(entry_id, {k.decode(): v for k, v in raw.items()}) for entry_id, raw in entries]
+        suspects = [i for i, (_, fields) in enumerate(batch)
+                    if redelivered or fields.get(_keys.F_MAY_REPEAT) == b"1"]
+        already_done = [False] * len(batch)
+        if suspects:
+            pipe = self.redis.pipeline(transaction=False)
+            for i in suspects:
+                pipe.exists(_keys.done(batch[i][1][_keys.F_ID].decode()))
+            for i, exists in zip(suspects, pipe.execute()):
+                already_done[i] = bool(exists)
+        ready: list[_Finish] = []
+        first_ready = 0.0
+        for (entry_id, fields), done in zip(batch, already_done):
+            if self.stopping.is_set():
+                break  # left pending: another worker claims it
+            if done:  # a redelivered request that was answered already
+                rid = fields[_keys.F_ID].decode()
+                ready.append(self._prepare_finish(entry_id, rid, {}, "", 0, {}))
+                continue
+            started = time.monotonic()
+            ready.append(self._answer(entry_id, fields))
+            finished = time.monotonic()
+            self.call_time_ema_s += 0.2 * (finished - started - self.call_time_ema_s)
+            first_ready = first_ready or finished
+            if finished - first_ready > FLUSH_AFTER_S:
+                self._flush(ready)
+                ready, first_ready = [], 0.0
+        return ready
+
     def handle(self, entry_id: bytes, raw: dict[bytes, bytes]) -> None:
-        fields = {k.decode(): v for k, v in raw.items()}
+        self._flush(self.handle_batch([(entry_id, raw)]))
+
+    def _answer(self, entry_id: bytes, fields: dict[str, bytes]) -> _Finish:
         rid = fields[_keys.F_ID].decode()
         job_key = _keys.job(rid) if fields.get(_keys.F_JOB) == b"1" else ""
-        if self.redis.exists(_keys.done(rid)):
-            self.redis.xack(self.stream, _keys.GROUP, entry_id)
-            self.redis.xdel(self.stream, entry_id)
-            return
         status, tree = self._execute(rid, fields, job_key)
-        self._finish(entry_id, rid, fields, job_key, status, tree)
+        return self._prepare_finish(entry_id, rid, fields, job_key, status, tree)
 
     def _execute(self, rid: str, fields: dict[str, bytes],
                  job_key: str) -> tuple[int, dict[str, Any]]:
@@ -387,24 +419,72 @@ class Worker:
         return committed
 
     # -- the reply
-    def _finish(self, entry_id: bytes, rid: str, fields: dict[str, bytes], job_key: str,
-                status: int, tree: dict[str, Any]) -> None:
+    def _prepare_finish(self, entry_id: bytes, rid: str, fields: dict[str, bytes],
+                        job_key: str, status: int, tree: dict[str, Any]) -> _Finish:
         encoded = encode_binary(tree)
         reply_to = fields.get(_keys.F_REPLY_TO, b"").decode()
         ref = ""
         if len(encoded) > INLINE_LIMIT and reply_to:
             ref = self.payloads.put(encoded)
         state = ("succeeded" if status == 200 else "cancelled" if status == 499 else "failed")
-        written = self.finish_script(
-            keys=[_keys.done(rid), self.stream, reply_to, job_key],
-            args=[_keys.GROUP, entry_id, self.config.worker_id, _keys.DONE_TTL_S, status,
-                  b"" if ref else encoded, ref, rid, _keys.REPLY_STREAM_MAXLEN, state,
-                  f"{time.time():.3f}"])
-        if not written and ref:
-            self.payloads.delete(ref)
         body_ref = fields.get(_keys.F_BODY_REF)
-        if body_ref:
-            self.payloads.delete(body_ref.decode())
+        return _Finish(entry_id, rid,
+                       [_keys.done(rid), self.stream, reply_to, job_key],
+                       [_keys.GROUP, entry_id, self.config.worker_id, _keys.DONE_TTL_S, status,
+                        b"" if ref else encoded, ref, rid, _keys.REPLY_STREAM_MAXLEN, state,
+                        f"{time.time():.3f}"],
+                       ref or None, body_ref.decode() if body_ref else None)
+
+    def _flush(self, ready: list[_Finish],
+               then_read: bool = False) -> list[tuple[bytes, dict[bytes, bytes]]]:
+        """Write replies, done markers and acknowledgements (one script per request) and,
+        with ``then_read``, wait for the next requests: all in one round trip."""
+        if not ready and not then_read:
+            return []
+        pipe = self.redis.pipeline(transaction=False)
+        for finish in ready:
+            pipe.evalsha(self.finish_sha, len(finish.keys), *finish.keys, *finish.args)
+        if then_read:
+            pipe.xreadgroup(_keys.GROUP, self.config.worker_id, {self.stream: ">"},
+                            count=self._read_count(), block=1000)
+        results = pipe.execute(raise_on_error=False)
+        read = results.pop() if then_read else None
+        if isinstance(read, Exception):
+            raise read
+        if any(_is_noscript(r) for r in results):  # the broker restarted and forgot it
+            self.finish_sha = self.redis.script_load(_FINISH)
+            self._flush([f for f, r in zip(ready, results) if _is_noscript(r)])
+        self._after_flush(ready, results)
+        self.inflight = [e for e in self.inflight if e not in {f.entry_id.decode()
+                                                               for f in ready}]
+        return [e for _, entries in read for e in entries] if read else []  # type: ignore
+
+    def _after_flush(self, ready: list[_Finish], results: list[Any]) -> None:
+        for finish, result in zip(ready, results):
+            if _is_noscript(result):
+                continue
+            if isinstance(result, Exception):
+                log.error("writing the reply of %s failed: %s", finish.request_id, result)
+            if not result and finish.reply_ref:
+                self.payloads.delete(finish.reply_ref)  # a duplicate: its reply went first
+            if finish.body_ref:
+                self.payloads.delete(finish.body_ref)
+
+
+@dataclass
+class _Finish:
+    """What answering one request writes: the finish script's keys and arguments."""
+
+    entry_id: bytes
+    request_id: str
+    keys: list[str]
+    args: list[Any]
+    reply_ref: str | None
+    body_ref: str | None
+
+
+def _is_noscript(result: Any) -> bool:
+    return isinstance(result, Exception) and "NOSCRIPT" in str(result)
 
 
 def main(argv: list[str] | None = None) -> int:
