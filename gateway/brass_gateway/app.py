@@ -22,7 +22,6 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Route
 
 from brass import _keys
 from brass._codec import Encoding, encode
@@ -196,18 +195,10 @@ def _install_routes(app: FastAPI, state: Any) -> None:
                   "application/x-brass-msgpack": {"schema": {"type": "string",
                                                              "format": "binary"}}}}})
     async def call(ns: str, name: str, version: str, method: str, request: Request) -> Response:
+        # Served by front.GatewayASGI before FastAPI sees it; declared here for the
+        # OpenAPI schema, and for apps that mount this FastAPI app on its own.
         return await calls.handle_call(state(), request, ns, name, version, method)
 
-    async def call_fast(request: Request) -> Response:
-        params = request.path_params
-        return await calls.handle_call(state(), request, params["ns"], params["name"],
-                                       params["version"], params["method"])
-
-    # The hot path as a plain Starlette route in front of the documented FastAPI one:
-    # FastAPI's per-request parameter and dependency solving costs more than a small call's
-    # whole routing through the broker. The FastAPI route stays for the OpenAPI schema.
-    app.router.routes.insert(0, Route(CALL_PATH, call_fast, methods=["POST"],
-                                      include_in_schema=False))
 
     @app.get("/v1/jobs/{job_id}", tags=["jobs"], summary="State, progress and result of a job")
     async def get_job(job_id: str, request: Request) -> Response:

@@ -25,6 +25,7 @@ from brass._references import DatasetRef, ServiceRef
 from brass_registry.identity import Action, Identity, authorize
 
 from .broker import Reply
+from .ros_bodies import RosCall
 from .state import GatewayState, type_of
 
 log = logging.getLogger("brass.gateway")
@@ -145,9 +146,9 @@ async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
     finally:
         elapsed = time.perf_counter() - started
         state.metrics.observe(*labels, status, elapsed)
-        log.info("call", extra={"request_id": rid, "service": labels[0], "version": labels[1],
-                                "method": method, "status": status,
-                                "duration_ms": round(elapsed * 1000, 3)})
+        state.access_log.write(request_id=rid, service=labels[0], version=labels[1],
+                               method=method, status=status,
+                               duration_ms=round(elapsed * 1000, 3))
 
 
 async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool, ns: str,
@@ -161,18 +162,20 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     mode = request.query_params.get("mode", "sync")
     if mode not in ("sync", "job"):
         raise BadRequest(f"mode {mode!r}: expected 'sync' or 'job'")
-    sent = Encoding.from_content_type(request.headers.get("content-type"))
+    ros = RosCall.negotiate(request.headers, spec)  # ROS message bodies and replies
+    sent = ros.sent or Encoding.from_content_type(request.headers.get("content-type"))
     answer = reply_encoding(request, sent)
     body = await read_body(request, state.settings.max_body_bytes)
-    tree = parse_body(body, sent)
-    inputs = tree.get("inputs", {})
+    tree = ros.parse(body) if ros.body else parse_body(body, sent)
+    inputs = ros.unwrap(tree.get("inputs", {}), spec)
     check_inputs(spec, inputs)
     mapping = resolve_mapping(state, manifest, tree.get("data_mapping"), identity)
     timeout_s = _timeout(state, request, tree)
     service = f"{manifest.qualified_name}@{manifest.version}"
     await state.broker.require_live_worker(service)
     # A binary body is forwarded as it came: the worker decodes the same bytes in place.
-    forward = body if sent is Encoding.BINARY else encode_binary({"inputs": inputs})
+    forward = body if sent is Encoding.BINARY and not ros.converted else encode_binary(
+        {"inputs": inputs})
     fields = {_keys.F_ID: rid, _keys.F_METHOD: method, _keys.F_MAPPING: json.dumps(mapping),
               _keys.F_IDENTITY: identity.name,
               _keys.F_DEADLINE: int((time.time() + timeout_s) * 1000)}
@@ -187,6 +190,8 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
         return await _submit_job(state, service, spec.name, rid, fields, identity, headers,
                                  answer)
     reply = await state.broker.call(service, rid, fields, timeout_s)
+    if ros.reply:
+        return ros.respond(_reply_response(state, reply, Encoding.BINARY, headers), spec)
     return _reply_response(state, reply, answer, headers)
 
 

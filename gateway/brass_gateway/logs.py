@@ -30,5 +30,18 @@ def configure(level: int = logging.INFO) -> None:
     root.propagate = False
 
 
-def now_ms() -> float:
-    return time.perf_counter() * 1000
+class AccessLog:
+    """One JSON line per call, written directly: the logging machinery costs as much as a
+    tenth of a small call's CPU in the gateway."""
+
+    def __init__(self, stream: Any = None) -> None:
+        self.stream = stream
+        self.enabled = logging.getLogger("brass.gateway.access").isEnabledFor(logging.INFO)
+
+    def write(self, **fields: Any) -> None:
+        if not self.enabled:
+            return
+        line = json.dumps({"ts": round(time.time(), 3), "level": "INFO",
+                           "logger": "brass.gateway.access", "msg": "call", **fields},
+                          default=str)
+        (self.stream or sys.stderr).write(line + "\n")

@@ -4,6 +4,7 @@ version and method, and the queue depth of each service version at scrape time."
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Histogram
 from prometheus_client.core import GaugeMetricFamily
@@ -24,13 +25,24 @@ class GatewayMetrics:
                                  buckets=(.001, .0025, .005, .01, .025, .05, .1, .25, .5, 1,
                                           2.5, 5, 10, 30, 60))
         self.registry.register(_QueueCollector(queue_depths))
+        self._children: dict[tuple[str, str, str, int], tuple[Any, Any, Any]] = {}
 
     def observe(self, service: str, version: str, method: str, status: int,
                 seconds: float) -> None:
-        self.calls.labels(service, version, method, str(status)).inc()
-        if status >= 400:
-            self.errors.labels(service, version, method, str(status)).inc()
-        self.latency.labels(service, version, method).observe(seconds)
+        key = (service, version, method, status)
+        children = self._children.get(key)
+        if children is None:  # labels() costs more than the increments: look it up once
+            code = str(status)
+            children = (self.calls.labels(service, version, method, code),
+                        self.errors.labels(service, version, method, code)
+                        if status >= 400 else None,
+                        self.latency.labels(service, version, method))
+            if len(self._children) < 100_000:
+                self._children[key] = children
+        children[0].inc()
+        if children[1] is not None:
+            children[1].inc()
+        children[2].observe(seconds)
 
 
 class _QueueCollector(Collector):

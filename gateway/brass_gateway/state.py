@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -13,6 +13,7 @@ from brass_registry.datasets import FilesystemDatasetStore
 from brass_registry.identity import ANONYMOUS, Identity, TokenStore
 
 from .broker import Broker
+from .logs import AccessLog
 from .metrics import GatewayMetrics
 from .settings import GatewaySettings
 
@@ -27,6 +28,7 @@ class GatewayState:
     tokens: TokenStore
     datasets: FilesystemDatasetStore
     metrics: GatewayMetrics
+    access_log: AccessLog = field(default_factory=AccessLog)
 
     async def identify(self, authorization: str | None) -> Identity | None:
         token = None

@@ -24,10 +24,11 @@ from brass._manifest import RuntimeKind, ServiceManifest
 from brass._payloads import default_payload_dir
 
 from .api import registry_router
+from .dataset_api import dataset_router
 from .bundled import bundled_manifests
 from .catalog import ServiceCatalog
 from .controller import ReplicaController
-from .datasets import FilesystemDatasetStore
+from .datasets import open_dataset_store
 from .identity import Action, TokenStore
 from .runtimes import ProcessRuntime
 
@@ -74,6 +75,7 @@ class EmbeddedPlatform:
         import uvicorn
 
         from brass_gateway.app import create_app
+        from brass_gateway.front import create_asgi
         from brass_gateway.settings import GatewaySettings
 
         root = self.home.root
@@ -86,12 +88,14 @@ class EmbeddedPlatform:
         payload_dir = default_payload_dir(root)
         runtime = ProcessRuntime(root, redis_url, payload_dir, self.options.visibility_timeout_s)
         self.controller = ReplicaController(sync, {RuntimeKind.PROCESS: runtime})
-        store = FilesystemDatasetStore(self.home.datasets)
+        store = open_dataset_store(self.home.datasets)
         settings = GatewaySettings.from_env(
             redis_url=redis_url, home=root, payload_dir=payload_dir,
             allow_anonymous=self.options.allow_anonymous or GatewaySettings.from_env(
                 redis_url=redis_url).allow_anonymous)
-        app = create_app(settings, extra_routers=(registry_router(self.controller, store),))
+        app = create_asgi(create_app(settings,
+                                     extra_routers=(registry_router(self.controller),
+                                                    dataset_router(store))))
         if self.options.bundled:
             self._load(redis_url, bundled_manifests())
         self.controller.start()
@@ -100,7 +104,8 @@ class EmbeddedPlatform:
         sock.bind((self.options.host, self.options.port))
         url = f"http://{self.options.host}:{sock.getsockname()[1]}"
         config = uvicorn.Config(app, loop="uvloop", http="httptools", log_level="warning",
-                                access_log=False, timeout_graceful_shutdown=5)
+                                access_log=False, proxy_headers=False,
+                                timeout_graceful_shutdown=5)
         server = _Server(config)
         try:
             self.home.pid_file.write_text(str(os.getpid()))
