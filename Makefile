@@ -2,15 +2,16 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-PACKAGES := -e sdk/python[worker] -e registry -e gateway -e services/pointcloud_filter
+PACKAGES := -e sdk/python[worker,ros] -e registry[s3] -e gateway -e services/pointcloud_filter \
+            -e services/grasp_outcomes
 STAMP := $(VENV)/.installed
 
 .PHONY: install run test test-all lint bench clean
 
 install: $(STAMP)
 
-$(STAMP): sdk/python/pyproject.toml registry/pyproject.toml gateway/pyproject.toml \
-          services/pointcloud_filter/pyproject.toml requirements-dev.txt
+$(STAMP): $(wildcard */pyproject.toml sdk/python/pyproject.toml services/*/pyproject.toml) \
+          requirements-dev.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(PACKAGES) -r requirements-dev.txt

@@ -7,15 +7,17 @@ with uvloop and httptools, one worker, no access log) and an embedded Brass plat
 
 * latency: sequential calls over one persistent ``httpx.Client`` after a warm-up, p50/p99, for
   a small JSON value and for a 640×480 organized colored point cloud (xyz float32 + rgb
-  uint8), each in the verbose (JSON, base64 arrays) and the binary (msgpack) encoding. The
-  baseline parses and re-serializes JSON bodies and returns binary bodies as they came;
+  uint8: 4.6 MB binary, 6.1 MB verbose; the issue's "≈4.9 MB"), each in the verbose (JSON,
+  base64 arrays) and the binary (msgpack) encoding. The baseline parses and re-serializes
+  JSON bodies and returns binary bodies as they came; the first reply of each case is
+  checked to be the input;
 * throughput: ``wrk`` with 2 threads and 16 connections POSTing the small JSON call; calls/s,
   and the count of non-2xx replies and socket errors (which must be zero).
 
 It prints one markdown table (baseline, Brass, ratio, target, pass/fail) and writes it with
 the date, machine and versions to ``bench/results/gateway.md`` (``gateway-quick.md`` with
-``--quick``); a full run also refreshes the table in ``bench/README.md``. Every process it
-starts is found by a marker in its environment and stopped at the end.
+``--quick``); a full run also refreshes the table in ``bench/README.md``. The exit status is
+1 when a target is missed. Every process it starts is stopped at the end (``bench_procs``).
 """
 
 from __future__ import annotations
@@ -29,13 +31,12 @@ import platform
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +44,7 @@ from typing import Any
 
 import httpx
 import numpy as np
+from bench_procs import MARKER, free_port, get_ok, redis_pid, spawn, stop_all, wait_for
 from bench_services import Echo
 from tqdm import tqdm
 
@@ -51,7 +53,6 @@ from brass._codec import Encoding, decode, encode_binary, encode_verbose
 from brass._payloads import default_payload_dir
 
 HERE = Path(__file__).resolve().parent
-MARKER = "BRASS_BENCH_RUN"
 SERVICE = "bench/echo@1.0.0"
 CALLS = "/v1/services/bench/echo/1.0.0"
 SMALL = {"robot": "arm-1", "joints": [0.0, -1.57, 1.2, 0.0, 0.4, 3.14], "gripper": True}
@@ -79,70 +80,6 @@ class Case:
     warmup: int
 
 
-def wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while not (value := condition()):
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"timed out after {timeout_s:g} s waiting for {what}")
-        time.sleep(0.05)
-    return value
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def marked_pids(run_id: str) -> list[int]:
-    """Every process whose environment carries this run's marker."""
-    needle = f"{MARKER}={run_id}".encode()
-    found = []
-    for entry in Path("/proc").iterdir():
-        try:
-            if entry.name.isdigit() and needle in (entry / "environ").read_bytes().split(b"\0"):
-                found.append(int(entry.name))
-        except OSError:
-            continue
-    return found
-
-
-def stop_all(run_id: str, leaders: list[subprocess.Popen[bytes]]) -> list[int]:
-    """SIGTERM the process groups we started, wait, then SIGKILL anything marked that is left
-    (workers and Redis run in sessions of their own). Returns the pids that needed SIGKILL."""
-    for proc in leaders:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-    for proc in leaders:
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    time.sleep(0.5)
-    left = marked_pids(run_id)
-    for pid in left:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    return left
-
-
-def get_ok(url: str, **kwargs: Any) -> httpx.Response | None:
-    try:
-        response = httpx.get(url, timeout=2, **kwargs)
-    except httpx.HTTPError:
-        return None
-    return response if response.status_code == 200 else None
-
-
-def spawn(cmd: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
-    with open(log, "wb") as out:
-        return subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-
-
 @contextmanager
 def servers(tmp: Path) -> Iterator[tuple[str, str, str]]:
     """Baseline URL, Brass URL and Brass token; everything stopped on exit."""
@@ -153,6 +90,7 @@ def servers(tmp: Path) -> Iterator[tuple[str, str, str]]:
     for key in ("BRASS_URL", "BRASS_TOKEN", "BRASS_REDIS_URL"):
         env.pop(key, None)
     leaders: list[subprocess.Popen[bytes]] = []
+    redis: int | None = None
     try:
         port = free_port()
         leaders.append(spawn([sys.executable, "-m", "uvicorn", "bench_baseline:app",
@@ -171,6 +109,7 @@ def servers(tmp: Path) -> Iterator[tuple[str, str, str]]:
             return url if url and get_ok(f"{url}/readyz") else None
 
         url = wait_for(brass_url, 60, "brass up to be ready")
+        redis = redis_pid(home / "redis_url")
         token = (home / "token").read_text().strip()
         auth = {"authorization": f"Bearer {token}"}
         with brass.Client(url, token=token) as client:
@@ -179,7 +118,7 @@ def servers(tmp: Path) -> Iterator[tuple[str, str, str]]:
                  and r.json()["workers"].get(SERVICE), 60, f"a worker of {SERVICE}")
         yield baseline, url, token
     finally:
-        killed = stop_all(run_id, leaders)
+        killed = stop_all(run_id, leaders, redis)
         if killed:
             print(f"warning: SIGKILLed processes left after SIGTERM: {killed}", file=sys.stderr)
         shutil.rmtree(default_payload_dir(home), ignore_errors=True)
@@ -200,9 +139,9 @@ def make_cases(quick: bool) -> list[Case]:
              encode_verbose({"inputs": small}), small, n_small, 30),
         Case("small binary", "echo", Encoding.BINARY.value,
              encode_binary({"inputs": small}), small, n_small, 30),
-        Case("4.9 MB verbose", "echo_cloud", Encoding.VERBOSE.value,
+        Case("640×480 cloud verbose", "echo_cloud", Encoding.VERBOSE.value,
              encode_verbose({"inputs": large_wire}), large, n_large, 3),
-        Case("4.9 MB binary", "echo_cloud", Encoding.BINARY.value,
+        Case("640×480 cloud binary", "echo_cloud", Encoding.BINARY.value,
              encode_binary({"inputs": large_wire}), large, n_large, 3),
     ]
 
@@ -267,7 +206,7 @@ def table(lat: dict[tuple[str, str], list[float]], rates: dict[str, dict[str, fl
           cases: list[Case]) -> str:
     lines = ["| case | FastAPI echo | Brass | ratio | target | result |",
              "| --- | ---: | ---: | ---: | --- | --- |"]
-    targets = {"small verbose": 2.5, "small binary": 2.5, "4.9 MB binary": 1.5}
+    targets = {"small verbose": 2.5, "small binary": 2.5, "640×480 cloud binary": 1.5}
     for case in cases:
         base, ours = lat["baseline", case.name], lat["brass", case.name]
         limit = targets.get(case.name)
@@ -278,15 +217,20 @@ def table(lat: dict[tuple[str, str], list[float]], rates: dict[str, dict[str, fl
     b, o = rates["baseline"], rates["brass"]
     lines.append(row("calls/s, 16 connections (wrk, small verbose)", b["rps"], o["rps"],
                      "≥ 0.4×", o["rps"] >= 0.4 * b["rps"], unit="/s"))
-    lines.append(f"| non-2xx replies / socket errors under wrk | {b['non2xx']:.0f} / "
+    lines.append(f"| wrk: non-2xx/3xx replies / socket errors | {b['non2xx']:.0f} / "
                  f"{b['socket_errors']:.0f} | {o['non2xx']:.0f} / {o['socket_errors']:.0f} "
                  f"| | 0 | {'pass' if o['non2xx'] + o['socket_errors'] == 0 else '**FAIL**'} |")
-    for size in ("small", "4.9 MB"):
+    for size in ("small", "640×480 cloud"):
         vb = [pct(lat[who, f"{size} verbose"], 50) / pct(lat[who, f"{size} binary"], 50)
               for who in ("baseline", "brass")]
         lines.append(f"| {size} p50, verbose ÷ binary | {vb[0]:.2f}× | {vb[1]:.2f}× | | "
                      f"Brass ≤ 10× | {'pass' if vb[1] <= 10 else '**FAIL**'} |")
     return "\n".join(lines)
+
+
+def git(*args: str) -> str:
+    out = subprocess.run(["git", *args], cwd=HERE.parent, capture_output=True, text=True)
+    return out.stdout.strip()
 
 
 def environment(cases: list[Case], seconds: int, load: str) -> str:
@@ -304,8 +248,11 @@ def environment(cases: list[Case], seconds: int, load: str) -> str:
             f"wrk {wrk_version[1] if len(wrk_version) > 1 else '?'}\n"
             f"- load average (1/5/15 min) before the run: {load} (other work on the machine "
             "skews the numbers)\n"
+            f"- code: commit {git('rev-parse', '--short', 'HEAD') or '?'}, "
+            f"{len(git('status', '--porcelain', '--', '.', ':!bench').splitlines())} files "
+            "changed outside bench/ and not committed\n"
             f"- request bodies: {sizes}\n"
-            f"- calls per case: {cases[0].calls} small, {cases[2].calls} large (after "
+            f"- calls per case: {cases[0].calls} small, {cases[2].calls} cloud (after "
             f"{cases[0].warmup}/{cases[2].warmup} warm-up); wrk -t2 -c16 -d{seconds}s")
 
 
@@ -314,6 +261,7 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true",
                         help="smoke run: fewer calls and a 3 s wrk (writes gateway-quick.md)")
     args = parser.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run the clean-up on SIGTERM too
     if shutil.which("wrk") is None:
         raise SystemExit("wrk is missing: apt-get install -y wrk")
     load = " ".join(f"{x:.2f}" for x in os.getloadavg())
@@ -345,8 +293,8 @@ def main() -> int:
     readme = HERE / "README.md"
     if not args.quick and readme.exists():
         block = re.compile(r"(<!-- gateway-table -->\n).*?(<!-- /gateway-table -->)", re.S)
-        readme.write_text(block.sub(lambda m: f"{m[1]}{report.split(chr(10), 2)[2]}\n{m[2]}",
-                                    readme.read_text()))
+        body = report.removeprefix("# Gateway benchmark\n\n")
+        readme.write_text(block.sub(lambda m: f"{m[1]}{body}\n{m[2]}", readme.read_text()))
     print(f"written to {HERE / 'results' / name}", file=sys.stderr)
     return 0 if "FAIL" not in result else 1
 

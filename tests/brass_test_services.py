@@ -179,3 +179,29 @@ class Recorder(Service):
         with self.data_resources["log"].open("records.txt", "a") as f:
             f.write("must not be committed\n")
         raise RuntimeError("failing after a write")
+
+
+class Relay(Service):
+    """Calls other services from inside its methods (service-to-service calls)."""
+
+    version = "1.0.0"
+
+    @input(PointCloud, "point_cloud")
+    @output(Int, "removed")
+    @output(String, "caller")
+    def crop_remotely(self, point_cloud: PointCloud) -> tuple[int, str]:
+        _, removed = self.call("brass/pointcloud_filter@1", "crop", point_cloud,
+                               [-1, -1, -1], [1, 1, 1], False)
+        return removed, self.caller
+
+    @output(String, "caller")
+    def whoami(self) -> str:
+        return self.caller
+
+    @output(String, "never")
+    def loop(self) -> str:
+        return str(self.call("test/relay", "loop"))
+
+    @output(String, "caller")
+    def ask_whoami(self) -> str:
+        return str(self.call("test/whoami", "whoami"))

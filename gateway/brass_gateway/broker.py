@@ -21,6 +21,14 @@ LIVENESS_CACHE_S = 0.5
 QUEUE_REFRESH_S = 1.0
 
 
+def _expire(future: asyncio.Future[Any], service: str, request_id: str,
+            timeout_s: float) -> None:
+    if not future.done():
+        future.set_exception(DeadlineExceeded(
+            f"{service}: no reply within {timeout_s:g} s (request {request_id}); raise the "
+            "timeout or scale the service", request_id=request_id))
+
+
 def _flat(fields: dict[str, Any]) -> list[Any]:
     return [item for pair in fields.items() for item in pair]
 
@@ -39,8 +47,8 @@ class Broker:
         self._sender: RespConnection | None = None
         self.reply_stream = _keys.replies(gateway_id)
         self.waiting: dict[str, asyncio.Future[Reply]] = {}
-        self._outbox: list[tuple[str, dict[str, Any], asyncio.Future[None]]] = []
-        self._flush_task: asyncio.Task[None] | None = None
+        self._outbox: list[tuple[tuple[Any, ...], asyncio.Future[Any]]] = []
+        self._write_scheduled = False
         self._dispatcher: asyncio.Task[None] | None = None
         self._live: dict[str, float] = {}
         self._watcher: asyncio.Task[None] | None = None
@@ -80,53 +88,53 @@ class Broker:
 
     # -- sending
     async def enqueue(self, service: str, fields: dict[str, Any]) -> None:
-        """Append a request to ``service``'s stream; calls arriving together share one
-        pipeline round trip."""
-        done: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-        self._outbox.append((_keys.stream(service), fields, done))
-        if self._flush_task is None or self._flush_task.done():
-            self._flush_task = asyncio.create_task(self._flush())
-        await done
-
-    async def _flush(self) -> None:
-        await asyncio.sleep(0)  # let the other requests of this loop iteration join
-        batch, self._outbox = self._outbox, []
-        commands = [("XADD", stream, "*", *_flat(fields)) for stream, fields, _ in batch]
+        """Append a request to ``service``'s stream. Calls arriving in the same event-loop
+        iteration go out in one write (a pipeline), with no task per call."""
+        loop = asyncio.get_running_loop()
+        done: asyncio.Future[Any] = loop.create_future()
+        self._outbox.append((("XADD", _keys.stream(service), "*", *_flat(fields)), done))
+        if not self._write_scheduled:
+            self._write_scheduled = True
+            loop.call_soon(self._write_outbox)
         try:
-            results = await (await self._connection()).pipeline(commands)
+            await done
         except Exception as exc:
-            results = [exc] * len(batch)
-        for (_, _, done), result in zip(batch, results):
-            if done.done():
-                continue
-            if isinstance(result, Exception):
-                done.set_exception(ServiceUnavailable(
-                    f"the broker did not take the request ({result}); retry shortly",
-                    retry_after=1))
-            else:
-                done.set_result(None)
-        if self._outbox:
-            self._flush_task = asyncio.create_task(self._flush())
+            raise ServiceUnavailable(f"the broker did not take the request ({exc}); retry "
+                                     "shortly", retry_after=1) from None
 
-    async def _connection(self) -> RespConnection:
-        if self._sender is None or self._sender.closed.is_set():
+    def _write_outbox(self) -> None:
+        self._write_scheduled = False
+        batch, self._outbox = self._outbox, []
+        if not batch:
+            return
+        sender = self._sender
+        if sender is None or sender.closed.is_set():
+            asyncio.get_running_loop().create_task(self._reconnect_then_send(batch))
+            return
+        sender.send([command for command, _ in batch], [done for _, done in batch])
+
+    async def _reconnect_then_send(self, batch: list[tuple[tuple[Any, ...], Any]]) -> None:
+        try:
             self._sender = await RespConnection.open(self.redis_url)
-        return self._sender
+            self._sender.send([command for command, _ in batch], [done for _, done in batch])
+        except Exception as exc:
+            for _, done in batch:
+                if not done.done():
+                    done.set_exception(exc)
 
     async def call(self, service: str, request_id: str, fields: dict[str, Any],
                    timeout_s: float) -> Reply:
         """Send a request and wait for its reply (DeadlineExceeded after ``timeout_s``)."""
-        future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
+        loop = asyncio.get_running_loop()
+        future: asyncio.Future[Reply] = loop.create_future()
         self.waiting[request_id] = future
         self.in_flight[service] = self.in_flight.get(service, 0) + 1
+        timer = loop.call_later(timeout_s, _expire, future, service, request_id, timeout_s)
         try:
             await self.enqueue(service, {**fields, _keys.F_REPLY_TO: self.reply_stream})
-            return await asyncio.wait_for(future, timeout_s)
-        except asyncio.TimeoutError:
-            raise DeadlineExceeded(f"{service}: no reply within {timeout_s:g} s (request "
-                                   f"{request_id}); raise the timeout or scale the service",
-                                   request_id=request_id) from None
+            return await future
         finally:
+            timer.cancel()
             self.waiting.pop(request_id, None)
             self.in_flight[service] -= 1
 

@@ -19,12 +19,14 @@ from fastapi import Request, Response
 from brass import _keys
 from brass._codec import Encoding, decode, decode_binary, encode, encode_binary
 from brass._exceptions import BadRequest, NotFound, PayloadTooLarge, ValidationError
-from brass._manifest import MethodManifest, ServiceManifest
+from brass._manifest import MethodManifest, RuntimeKind, ServiceManifest
 from brass._payloads import INLINE_LIMIT
+from brass._pipeline import PipelineSpec
 from brass._references import DatasetRef, ServiceRef
 from brass_registry.identity import Action, Identity, authorize
 
 from .broker import Reply
+from .pipelines import PipelineRun
 from .ros_bodies import RosCall
 from .state import GatewayState, type_of
 
@@ -50,10 +52,7 @@ def reply_encoding(request: Request, sent: Encoding) -> Encoding:
 
 
 async def read_body(request: Request, limit: int) -> bytes:
-    declared = request.headers.get("content-length")
-    if declared is not None and declared.isdigit() and int(declared) > limit:
-        raise PayloadTooLarge(f"request body of {int(declared)} bytes is over the limit of "
-                              f"{limit} bytes")
+    _declared_length(request, limit)
     chunks, size = [], 0
     async for chunk in request.stream():
         size += len(chunk)
@@ -61,6 +60,40 @@ async def read_body(request: Request, limit: int) -> bytes:
             raise PayloadTooLarge(f"request body is over the limit of {limit} bytes")
         chunks.append(chunk)
     return chunks[0] if len(chunks) == 1 else b"".join(chunks)
+
+
+def _declared_length(request: Request, limit: int) -> int | None:
+    declared = request.headers.get("content-length")
+    if declared is None or not declared.isdigit():
+        return None
+    if int(declared) > limit:
+        raise PayloadTooLarge(f"request body of {int(declared)} bytes is over the limit of "
+                              f"{limit} bytes")
+    return int(declared)
+
+
+async def read_body_to_payload(state: GatewayState, request: Request) -> tuple[Any, str]:
+    """A large binary body written to the payload store as it arrives (no joined copy in
+    memory), then mapped back for validation: the worker reads the very same file."""
+    limit = state.settings.max_body_bytes
+    writer = state.payloads.create()  # type: ignore[attr-defined]
+    try:
+        async for chunk in request.stream():
+            if writer.size + len(chunk) > limit:
+                raise PayloadTooLarge(f"request body is over the limit of {limit} bytes")
+            writer.write_parts([chunk])
+    except BaseException:
+        writer.abort()
+        raise
+    ref = writer.finish()
+    return state.payloads.get(ref), ref
+
+
+def _streams_to_payload(state: GatewayState, request: Request, sent: Encoding) -> bool:
+    if sent is not Encoding.BINARY or not hasattr(state.payloads, "create"):
+        return False
+    declared = _declared_length(request, state.settings.max_body_bytes)
+    return declared is not None and declared > INLINE_LIMIT
 
 
 def find_method(manifest: ServiceManifest, method: str) -> MethodManifest:
@@ -165,26 +198,53 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     ros = RosCall.negotiate(request.headers, spec)  # ROS message bodies and replies
     sent = ros.sent or Encoding.from_content_type(request.headers.get("content-type"))
     answer = reply_encoding(request, sent)
-    body = await read_body(request, state.settings.max_body_bytes)
+    body_ref = None
+    if not ros.body and _streams_to_payload(state, request, sent):
+        body, body_ref = await read_body_to_payload(state, request)
+    else:
+        body = await read_body(request, state.settings.max_body_bytes)
+    try:
+        return await _forward(state, request, rid, chosen_id, manifest, spec, identity, mode,
+                              ros, sent, answer, body, body_ref)
+    except BaseException:
+        if body_ref is not None:
+            state.payloads.delete(body_ref)
+        raise
+
+
+async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: bool,
+                   manifest: ServiceManifest, spec: MethodManifest, identity: Identity,
+                   mode: str, ros: RosCall, sent: Encoding, answer: Encoding, body: Any,
+                   body_ref: str | None) -> Response:
     tree = ros.parse(body) if ros.body else parse_body(body, sent)
     inputs = ros.unwrap(tree.get("inputs", {}), spec)
     check_inputs(spec, inputs)
     mapping = resolve_mapping(state, manifest, tree.get("data_mapping"), identity)
     timeout_s = _timeout(state, request, tree)
     service = f"{manifest.qualified_name}@{manifest.version}"
+    if manifest.runtime.kind is RuntimeKind.PIPELINE:
+        return await _run_pipeline(state, manifest, rid, identity, inputs, mapping, timeout_s,
+                                   mode, answer)
     await state.broker.require_live_worker(service)
     # A binary body is forwarded as it came: the worker decodes the same bytes in place.
     forward = body if sent is Encoding.BINARY and not ros.converted else encode_binary(
         {"inputs": inputs})
-    fields = {_keys.F_ID: rid, _keys.F_METHOD: method, _keys.F_MAPPING: json.dumps(mapping),
+    if body_ref is not None and forward is not body:
+        state.payloads.delete(body_ref)  # the inputs changed form: send the new encoding
+        body_ref = None
+    del tree, inputs, body  # views into a mapped body: let it go once forwarded
+    fields = {_keys.F_ID: rid, _keys.F_METHOD: spec.name, _keys.F_MAPPING: json.dumps(mapping),
               _keys.F_IDENTITY: identity.name,
               _keys.F_DEADLINE: int((time.time() + timeout_s) * 1000)}
     if chosen_id or mode == "job":
         fields[_keys.F_MAY_REPEAT] = "1"  # the worker checks it was not answered already
-    if len(forward) > INLINE_LIMIT:
+    if body_ref is not None:
+        fields[_keys.F_BODY_REF] = body_ref
+    elif len(forward) > INLINE_LIMIT:
         fields[_keys.F_BODY_REF] = state.payloads.put(forward)
     else:
         fields[_keys.F_BODY] = forward
+    del forward
     headers = {"x-request-id": rid, "x-brass-version": manifest.version}
     if mode == "job":
         return await _submit_job(state, service, spec.name, rid, fields, identity, headers,
@@ -193,6 +253,19 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     if ros.reply:
         return ros.respond(_reply_response(state, reply, Encoding.BINARY, headers), spec)
     return _reply_response(state, reply, answer, headers)
+
+
+async def _run_pipeline(state: GatewayState, manifest: ServiceManifest, rid: str,
+                        identity: Identity, inputs: dict[str, Any],
+                        mapping: dict[str, dict[str, Any]], timeout_s: float, mode: str,
+                        answer: Encoding) -> Response:
+    if mode == "job":
+        raise BadRequest(f"{manifest.qualified_name} is a pipeline: call it synchronously")
+    spec = PipelineSpec.model_validate(manifest.runtime.pipeline)
+    run = PipelineRun(state, spec, rid, identity, inputs, time.time() + timeout_s, mapping)
+    tree = await run.run()
+    headers = {"x-request-id": rid, "x-brass-version": manifest.version}
+    return Response(encode(tree, answer), media_type=answer.value, headers=headers)
 
 
 def _timeout(state: GatewayState, request: Request, tree: dict[str, Any]) -> float:
@@ -213,8 +286,10 @@ def _reply_response(state: GatewayState, reply: Reply, answer: Encoding,
                     headers: dict[str, str]) -> Response:
     body: Any = reply.body
     if reply.body_ref:
+        # Sent from the mapping itself: the file is unlinked now, and its pages live on
+        # until the response has been written.
         mapped = state.payloads.get(reply.body_ref)
-        body = bytes(mapped)
+        body = memoryview(mapped) if not isinstance(mapped, bytes) else mapped
         state.payloads.delete(reply.body_ref)
     if answer is Encoding.VERBOSE:
         tree = decode_binary(body)

@@ -73,12 +73,14 @@ class RespConnection(asyncio.Protocol):
                 future.set_exception(RedisConnectionLost(f"redis connection lost ({exc})"))
 
     # -- commands
-    def send(self, commands: list[tuple[Any, ...]]) -> list[asyncio.Future[Any]]:
-        """Write ``commands`` in one go; one future per reply."""
+    def send(self, commands: list[tuple[Any, ...]],
+             futures: list[asyncio.Future[Any]] | None = None) -> list[asyncio.Future[Any]]:
+        """Write ``commands`` in one go; one future per reply (made here, or given)."""
         if self.transport is None or self.closed.is_set():
             raise RedisConnectionLost("redis connection is closed")
-        loop = asyncio.get_running_loop()
-        futures = [loop.create_future() for _ in commands]
+        if futures is None:
+            loop = asyncio.get_running_loop()
+            futures = [loop.create_future() for _ in commands]
         self.waiting.extend(futures)
         self.transport.write(b"".join(hiredis.pack_command(c) for c in commands))
         return futures

@@ -20,6 +20,7 @@ class BundledService:
 
 BUNDLED = (
     BundledService("brass/pointcloud_filter", "brass_pointcloud_filter.service:PointCloudFilter"),
+    BundledService("brass/grasp_outcomes", "brass_grasp_outcomes.service:GraspOutcomes"),
 )
 
 

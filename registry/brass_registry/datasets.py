@@ -1,38 +1,46 @@
-"""Datasets: versioned trees of files in a content-addressed store (contract 4 of DESIGN.md).
+"""Dataset versions: immutable manifests of files in the object store (contract 4 of
+DESIGN.md).
 
-``DatasetStore`` (versions and blobs) and ``Materializer`` (files on a worker's disk) are the
-interfaces every runtime goes through. ``FilesystemDatasetStore`` keeps blobs under
-``blobs/<sha256[:2]>/<sha256>`` and each version as an immutable JSON manifest (path ->
-blob, size); the head moves by compare-and-swap under a file lock, and change-sets are
-rebased onto the head: appends merge, a whole-file write to a path someone else changed
-since the base fails with 409.
+A dataset ``ns/name`` is a sequence of versions 1, 2, 3, ...; each is an immutable JSON
+record (path -> blob and size, parent, time, author, message) under
+``<root>/refs/<ns>/<name>/versions/``, next to the dataset's tags and settings (its
+``public`` flag). The files' content lives in a ``BlobStore`` (``blobs.py``).
+
+The head moves by compare-and-swap, without locks: version ``head + 1`` is created with
+``link(2)``, which fails when another writer created it first (on a local disk and on NFS
+alike). The loser re-reads the head, rebases its change-set onto it and tries again: appends
+merge, while a whole-file write or delete of a path that another writer changed since the
+loser's base fails with 409 and commits nothing.
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import os
-import shutil
+import random
 import tempfile
+import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Protocol
+from pathlib import Path, PurePosixPath
+from typing import Any, Protocol
 
-from brass._exceptions import Conflict, InternalError, NotFound, ValidationError
+from brass._exceptions import BadRequest, Conflict, NotFound, ValidationError
 from brass._references import LATEST, DatasetRef
-from brass._resources import Change, ChangeKind, clean_path
+from brass._resources import Change, ChangeKind, clean_path, dataset_tree
 
-CHUNK = 1 << 20
+from .blobs import CHUNK, BlobStore, FilesystemBlobStore, blob_store_from_env, corrupt, missing
+
+MAX_COMMIT_ATTEMPTS = 200
+CACHED_FILE_ENTRIES = 500_000  # versions are immutable: parsed manifests are kept this long
 
 
 @dataclass(frozen=True)
 class FileEntry:
-    blob: str  # sha256 hex of the content
+    blob: str  # sha256 hex of the content: the blob's name in the object store
     size: int
 
 
@@ -45,164 +53,318 @@ class DatasetVersion:
     parent: int | None = None
     created: float = 0.0
     message: str = ""
+    author: str = ""
+    rebased: int = 0  # how often the head moved under this commit before it landed
 
     @property
     def qualified_name(self) -> str:
         return f"{self.namespace}/{self.name}"
 
+    @property
+    def size(self) -> int:
+        return sum(e.size for e in self.files.values())
+
+    def summary(self) -> dict[str, Any]:
+        return {"version": self.version, "parent": self.parent, "created": self.created,
+                "message": self.message, "author": self.author, "rebased": self.rebased,
+                "files": len(self.files), "size": self.size}
+
     def __str__(self) -> str:
         return f"{self.qualified_name}@{self.version}"
 
 
+@dataclass(frozen=True)
+class DatasetInfo:
+    dataset: str
+    head: int
+    public: bool
+    tags: dict[str, int]
+
+
+@dataclass(frozen=True)
+class DatasetDiff:
+    """What changed from ``old`` to ``new``: paths added, removed, and changed content."""
+
+    old: DatasetVersion
+    new: DatasetVersion
+    added: list[str]
+    removed: list[str]
+    changed: list[str]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"from": str(self.old), "to": str(self.new),
+                "added": {p: self.new.files[p].size for p in self.added},
+                "removed": {p: self.old.files[p].size for p in self.removed},
+                "changed": {p: [self.old.files[p].size, self.new.files[p].size]
+                            for p in self.changed}}
+
+
+def diff_versions(old: DatasetVersion, new: DatasetVersion) -> DatasetDiff:
+    return DatasetDiff(old, new, sorted(set(new.files) - set(old.files)),
+                       sorted(set(old.files) - set(new.files)),
+                       sorted(p for p in set(old.files) & set(new.files)
+                              if old.files[p] != new.files[p]))
+
+
 class DatasetStore(Protocol):
+    blobs: BlobStore
+
     def resolve(self, ref: DatasetRef) -> DatasetVersion: ...
 
     def versions(self, qualified_name: str) -> list[int]: ...
 
     def list_datasets(self) -> list[str]: ...
 
-    def blob_path(self, digest: str) -> Path: ...
-
-    def put_file(self, path: Path) -> FileEntry: ...
+    def info(self, qualified_name: str) -> DatasetInfo: ...
 
     def commit(self, qualified_name: str, base: int | None, changes: list[Change],
-               message: str = "") -> DatasetVersion: ...
+               message: str = "", author: str = "") -> DatasetVersion: ...
+
+    def create_version(self, qualified_name: str, files: dict[str, FileEntry],
+                       message: str = "", author: str = "",
+                       public: bool | None = None) -> DatasetVersion: ...
+
+    def tag(self, qualified_name: str, tag: str, version: int, force: bool = False) -> None: ...
 
 
-class Materializer(Protocol):
-    def materialize(self, version: DatasetVersion) -> Path: ...
+def upload_path(path: str) -> str:
+    """A path as an upload may name it: relative, inside the dataset root, normalized."""
+    if not isinstance(path, str) or not path or "\x00" in path or "\\" in path:
+        raise ValidationError(f"dataset path {path!r}: expected a relative POSIX path")
+    if path.startswith("/"):
+        raise ValidationError(f"dataset path {path!r} is absolute; paths are relative to the "
+                              "dataset root")
+    parts = PurePosixPath(path).parts
+    if ".." in parts:
+        raise ValidationError(f"dataset path {path!r} leaves the dataset root ('..')")
+    if "/".join(parts) != path or "." in parts:
+        raise ValidationError(f"dataset path {path!r} is not normalized; send "
+                              f"{clean_path(path)!r}")
+    return path
 
 
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(CHUNK):
-            digest.update(chunk)
-    return digest.hexdigest()
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+    with os.fdopen(fd, "w") as out:
+        out.write(text)
+    os.replace(tmp, path)
+
+
+def _check_tag(qualified_name: str, tag: str) -> str:
+    ref = DatasetRef.parse(f"{qualified_name}@{tag}")
+    if ref.version_number is not None or ref.selector == LATEST:
+        raise ValidationError(f"tag {tag!r}: numbers and 'latest' already name versions; "
+                              "pick a name that starts with a letter")
+    return ref.selector
 
 
 class FilesystemDatasetStore:
-    """Blobs and version manifests under one directory (a shared volume in compose)."""
+    """Version records under one directory (the Brass home, a shared volume in compose);
+    blobs in ``blobs`` (by default ``<root>/blobs`` on the same disk)."""
 
-    def __init__(self, root: str | os.PathLike[str]) -> None:
+    def __init__(self, root: str | os.PathLike[str], blobs: BlobStore | None = None,
+                 before_swap: Callable[[], None] | None = None) -> None:
         self.root = Path(root)
-        (self.root / "blobs").mkdir(parents=True, exist_ok=True)
-        (self.root / "refs").mkdir(parents=True, exist_ok=True)
+        self.blobs: BlobStore = blobs if blobs is not None else FilesystemBlobStore(
+            self.root / "blobs")
+        self.refs = self.root / "refs"
+        self.refs.mkdir(parents=True, exist_ok=True)
+        # Runs between reading the head and swapping it: tests widen the race with it.
+        self.before_swap = before_swap
+        self._cache: OrderedDict[tuple[str, int], DatasetVersion] = OrderedDict()
+        self._cached_entries = 0
+        self._lock = threading.Lock()
 
     # -- blobs
     def blob_path(self, digest: str) -> Path:
-        if len(digest) != 64 or not all(c in "0123456789abcdef" for c in digest):
-            raise ValidationError(f"blob id {digest!r}: expected a sha256 hex digest")
-        return self.root / "blobs" / digest[:2] / digest
+        """Where a blob lives on disk (filesystem object stores only)."""
+        if not isinstance(self.blobs, FilesystemBlobStore):
+            raise BadRequest(f"blobs live in {self.blobs.describe()}, not on this disk")
+        return self.blobs.path(digest)
 
     def put_file(self, path: Path) -> FileEntry:
-        """Store a file's content once, however many datasets and paths hold it."""
-        digest = sha256_file(path)
-        target = self.blob_path(digest)
-        if not target.exists():
-            target.parent.mkdir(exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=target.parent)
-            os.close(fd)
-            shutil.copyfile(path, tmp)
-            os.chmod(tmp, 0o444)
-            os.replace(tmp, target)
-        return FileEntry(digest, target.stat().st_size)
+        blob = self.blobs.put_file(path)
+        return FileEntry(blob.digest, blob.size)
 
-    def verify_blob(self, entry: FileEntry, path: str) -> Path:
-        """The blob of ``entry``, after checking its content still hashes to its id."""
-        blob = self.blob_path(entry.blob)
-        if not blob.exists():
-            raise NotFound(f"dataset file {path!r}: blob {entry.blob[:12]} is missing")
-        if sha256_file(blob) != entry.blob:
-            raise InternalError(f"dataset file {path!r}: blob {entry.blob[:12]} is corrupt "
-                                "(its content no longer matches its hash); not served")
-        return blob
-
-    # -- versions
+    # -- reading
     def _dir(self, qualified_name: str) -> Path:
-        DatasetRef.parse(qualified_name)
-        return self.root / "refs" / qualified_name
+        ref = DatasetRef.parse(qualified_name)
+        if ref.qualified_name != qualified_name:
+            raise BadRequest(f"{qualified_name!r} names a version; expected 'ns/name'")
+        return self.refs / ref.namespace / ref.name
+
+    def _record(self, qualified_name: str, version: int) -> Path:
+        return self._dir(qualified_name) / "versions" / f"{version:08d}.json"
 
     def list_datasets(self) -> list[str]:
-        refs = self.root / "refs"
-        return sorted(f"{ns.name}/{d.name}" for ns in refs.iterdir() if ns.is_dir()
-                      for d in ns.iterdir() if (d / "HEAD").exists())
+        return sorted(f"{ns.name}/{d.name}" for ns in self.refs.iterdir() if ns.is_dir()
+                      for d in ns.iterdir() if (d / "versions" / f"{1:08d}.json").exists())
 
     def head(self, qualified_name: str) -> int | None:
+        """The newest version. ``HEAD`` is only a hint (writers race to update it); the
+        truth is the highest version record, found by probing past the hint."""
+        folder = self._dir(qualified_name)
         try:
-            return int((self._dir(qualified_name) / "HEAD").read_text())
-        except FileNotFoundError:
-            return None
+            head = int((folder / "HEAD").read_text())
+        except (FileNotFoundError, ValueError):
+            head = 0
+        while (folder / "versions" / f"{head + 1:08d}.json").exists():
+            head += 1
+        return head or None
 
     def versions(self, qualified_name: str) -> list[int]:
-        folder = self._dir(qualified_name) / "versions"
-        if not folder.is_dir():
-            return []
-        return sorted(int(p.stem) for p in folder.glob("*.json"))
+        return list(range(1, (self.head(qualified_name) or 0) + 1))
+
+    def _unknown(self, qualified_name: str) -> NotFound:
+        return NotFound(f"dataset {qualified_name} does not exist; datasets: "
+                        f"{self.list_datasets()[:20]}")
 
     def _load(self, qualified_name: str, version: int) -> DatasetVersion:
-        path = self._dir(qualified_name) / "versions" / f"{version:08d}.json"
+        key = (qualified_name, version)
+        with self._lock:
+            cached = self._cache.get(key)
+            if cached is not None:
+                self._cache.move_to_end(key)
+                return cached
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(self._record(qualified_name, version).read_text())
         except FileNotFoundError:
-            raise NotFound(f"dataset {qualified_name} has no version {version}; versions: "
-                           f"{self.versions(qualified_name)}") from None
+            head = self.head(qualified_name)
+            if head is None:
+                raise self._unknown(qualified_name) from None
+            raise NotFound(f"dataset {qualified_name} has no version {version}; its versions "
+                           f"are 1 to {head}") from None
         ns, name = qualified_name.split("/")
-        return DatasetVersion(ns, name, version,
-                              {p: FileEntry(**e) for p, e in data["files"].items()},
-                              data.get("parent"), data.get("created", 0.0),
-                              data.get("message", ""))
+        loaded = DatasetVersion(ns, name, version,
+                                {p: FileEntry(**e) for p, e in data["files"].items()},
+                                data.get("parent"), data.get("created", 0.0),
+                                data.get("message", ""), data.get("author", ""),
+                                data.get("rebased", 0))
+        self._remember(key, loaded)
+        return loaded
+
+    def _remember(self, key: tuple[str, int], version: DatasetVersion) -> None:
+        with self._lock:
+            if key not in self._cache:
+                self._cache[key] = version
+                self._cached_entries += len(version.files) + 1
+            while self._cached_entries > CACHED_FILE_ENTRIES and len(self._cache) > 1:
+                _, dropped = self._cache.popitem(last=False)
+                self._cached_entries -= len(dropped.files) + 1
 
     def resolve(self, ref: DatasetRef) -> DatasetVersion:
+        """The version ``ref`` names: latest, a number, or a tag (404 naming what exists)."""
         head = self.head(ref.qualified_name)
         if head is None:
-            known = self.list_datasets()
-            raise NotFound(f"dataset {ref.qualified_name} does not exist; datasets: "
-                           f"{known[:20]}")
+            raise self._unknown(ref.qualified_name)
         if ref.selector == LATEST:
             return self._load(ref.qualified_name, head)
         if ref.version_number is not None:
             return self._load(ref.qualified_name, ref.version_number)
-        tag = self._dir(ref.qualified_name) / "tags" / ref.selector
-        if not tag.exists():
-            raise NotFound(f"dataset {ref.qualified_name} has no tag {ref.selector!r}")
-        return self._load(ref.qualified_name, int(tag.read_text()))
+        tags = self.tags(ref.qualified_name)
+        if ref.selector not in tags:
+            raise NotFound(f"dataset {ref.qualified_name} has no tag {ref.selector!r}; its "
+                           f"tags: {sorted(tags)[:20]}")
+        return self._load(ref.qualified_name, tags[ref.selector])
 
-    @contextmanager
-    def _locked(self, qualified_name: str) -> Iterator[Path]:
+    def history(self, qualified_name: str, limit: int = 100) -> list[DatasetVersion]:
+        """The newest ``limit`` versions, newest first."""
+        head = self.head(qualified_name)
+        if head is None:
+            raise self._unknown(qualified_name)
+        return [self._load(qualified_name, v) for v in range(head, max(0, head - limit), -1)]
+
+    # -- tags and settings
+    def tags(self, qualified_name: str) -> dict[str, int]:
+        folder = self._dir(qualified_name) / "tags"
+        if not folder.is_dir():
+            return {}
+        return {p.name: int(p.read_text()) for p in sorted(folder.iterdir())
+                if not p.name.startswith(".")}
+
+    def tag(self, qualified_name: str, tag: str, version: int, force: bool = False) -> None:
+        """Name ``version`` ``tag``; moving an existing tag needs ``force`` (else 409)."""
+        tag = _check_tag(qualified_name, tag)
+        self._load(qualified_name, version)  # 404 for an unknown version
+        current = self.tags(qualified_name).get(tag)
+        if current == version:
+            return
+        if current is not None and not force:
+            raise Conflict(f"tag {tag!r} of {qualified_name} already names version {current};"
+                           " move it with --force (force=true)")
+        folder = self._dir(qualified_name) / "tags"
+        folder.mkdir(exist_ok=True)
+        _write_atomic(folder / tag, str(version))
+
+    def is_public(self, qualified_name: str) -> bool:
+        try:
+            settings = json.loads((self._dir(qualified_name) / "settings.json").read_text())
+        except FileNotFoundError:
+            return True
+        return bool(settings.get("public", True))
+
+    def set_public(self, qualified_name: str, public: bool) -> None:
         folder = self._dir(qualified_name)
         folder.mkdir(parents=True, exist_ok=True)
-        with open(folder / ".lock", "a") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            try:
-                yield folder
-            finally:
-                fcntl.flock(lock, fcntl.LOCK_UN)
+        _write_atomic(folder / "settings.json", json.dumps({"public": public}))
+
+    def info(self, qualified_name: str) -> DatasetInfo:
+        head = self.head(qualified_name)
+        if head is None:
+            raise self._unknown(qualified_name)
+        return DatasetInfo(qualified_name, head, self.is_public(qualified_name),
+                           self.tags(qualified_name))
+
+    # -- writing
+    def create_version(self, qualified_name: str, files: dict[str, FileEntry],
+                       message: str = "", author: str = "",
+                       public: bool | None = None) -> DatasetVersion:
+        """A new version holding exactly ``files``, whose blobs must be stored already
+        (a push uploads them first); whatever the head was, this becomes the head."""
+        checked = {upload_path(p): e for p, e in files.items()}
+        absent = missing(self.blobs, (e.blob for e in checked.values()))
+        if absent:
+            raise ValidationError(f"dataset {qualified_name}: {len(absent)} blob(s) are not in "
+                                  f"the object store, e.g. {absent[:5]}; upload them first "
+                                  "(PUT /v1/blobs/{sha256})", missing=absent[:1000])
+        sizes = self.blobs.sizes({e.blob for e in checked.values()})
+        wrong = sorted(p for p, e in checked.items() if sizes[e.blob] != e.size)
+        if wrong:
+            raise ValidationError(f"dataset {qualified_name}: the sizes given for {wrong[:5]} "
+                                  "differ from their blobs'")
+        if public is not None:
+            self.set_public(qualified_name, public)
+        return self._swap(qualified_name, lambda head: dict(checked), message, author)
+
+    def push_directory(self, directory: Path, qualified_name: str, message: str = "",
+                       author: str = "", public: bool | None = None) -> DatasetVersion:
+        """A new version holding exactly the files under ``directory`` (on this machine)."""
+        files = {rel: self.put_file(path) for rel, path in dataset_tree(directory).items()}
+        return self.create_version(qualified_name, files, message, author, public)
 
     def commit(self, qualified_name: str, base: int | None, changes: list[Change],
-               message: str = "") -> DatasetVersion:
-        """Apply ``changes`` made against version ``base`` onto the current head."""
-        with self._locked(qualified_name) as folder:
-            head = self.head(qualified_name)
+               message: str = "", author: str = "") -> DatasetVersion:
+        """Apply ``changes``, made against version ``base``, onto the head as it is when the
+        swap succeeds (rebased and retried as often as other writers move it)."""
+        base_files = self._load(qualified_name, base).files if base is not None else {}
+        written = {c.path: self.put_file(c.source) for c in changes  # type: ignore[arg-type]
+                   if c.kind is ChangeKind.WRITE}
+
+        def rebased(head: int | None) -> dict[str, FileEntry]:
             head_files = self._load(qualified_name, head).files if head is not None else {}
-            base_files = (head_files if base == head else
-                          self._load(qualified_name, base).files if base is not None else {})
             files = dict(head_files)
             for change in changes:
-                self._apply(qualified_name, change, files, base_files, head_files)
-            version = (head or 0) + 1
-            record = {"files": {p: vars(e) for p, e in sorted(files.items())}, "parent": head,
-                      "created": time.time(), "message": message}
-            (folder / "versions").mkdir(exist_ok=True)
-            _write_atomic(folder / "versions" / f"{version:08d}.json", json.dumps(record))
-            _write_atomic(folder / "HEAD", str(version))
-        return self._load(qualified_name, version)
+                self._apply(qualified_name, change, files, base_files, head_files, written)
+            return files
+
+        return self._swap(qualified_name, rebased, message, author)
 
     def _apply(self, qualified_name: str, change: Change, files: dict[str, FileEntry],
-               base_files: dict[str, FileEntry], head_files: dict[str, FileEntry]) -> None:
+               base_files: dict[str, FileEntry], head_files: dict[str, FileEntry],
+               written: dict[str, FileEntry]) -> None:
         path = clean_path(change.path)
         if change.kind is ChangeKind.APPEND:
-            files[path] = self._appended(files.get(path), change.source)  # type: ignore[arg-type]
+            files[path] = self._appended(files.get(path), change.source, path)  # type: ignore
             return
         if base_files.get(path) != head_files.get(path):
             raise Conflict(f"dataset {qualified_name}: {path!r} was changed by another writer "
@@ -210,83 +372,77 @@ class FilesystemDatasetStore:
         if change.kind is ChangeKind.DELETE:
             files.pop(path, None)
         else:
-            files[path] = self.put_file(change.source)  # type: ignore[arg-type]
+            files[path] = written[change.path]
 
-    def _appended(self, current: FileEntry | None, extra: Path) -> FileEntry:
+    def _blob_chunks(self, digest: str, where: str) -> Iterator[bytes]:
+        local = self.blobs.local_path(digest)
+        if local is None:
+            yield self.blobs.read(digest, where)
+            return
+        hashed = hashlib.sha256()
+        with open(local, "rb") as f:
+            while chunk := f.read(CHUNK):
+                hashed.update(chunk)
+                yield chunk
+        if hashed.hexdigest() != digest:
+            raise corrupt(digest, where)
+
+    def _appended(self, current: FileEntry | None, extra: Path, path: str) -> FileEntry:
         if current is None:
             return self.put_file(extra)
-        fd, tmp = tempfile.mkstemp(dir=self.root)
+        writer = self.blobs.writer()
         try:
-            with os.fdopen(fd, "wb") as out:
-                with open(self.blob_path(current.blob), "rb") as old:
-                    shutil.copyfileobj(old, out, CHUNK)
-                with open(extra, "rb") as new:
-                    shutil.copyfileobj(new, out, CHUNK)
-            return self.put_file(Path(tmp))
+            for chunk in self._blob_chunks(current.blob, f"dataset file {path!r}"):
+                writer.write(chunk)
+            with open(extra, "rb") as new:
+                while chunk := new.read(CHUNK):
+                    writer.write(chunk)
+        except BaseException:
+            writer.abort()
+            raise
+        blob = writer.commit()
+        return FileEntry(blob.digest, blob.size)
+
+    def _swap(self, qualified_name: str, build: Callable[[int | None], dict[str, FileEntry]],
+              message: str, author: str) -> DatasetVersion:
+        """Compare-and-swap the head: version ``head + 1`` built from the head, retried with
+        a growing random pause while other writers win the race."""
+        folder = self._dir(qualified_name)
+        for attempt in range(MAX_COMMIT_ATTEMPTS):
+            head = self.head(qualified_name)
+            files = build(head)
+            if self.before_swap is not None:
+                self.before_swap()
+            record = {"files": {p: vars(e) for p, e in sorted(files.items())}, "parent": head,
+                      "created": time.time(), "message": message, "author": author,
+                      "rebased": attempt}
+            version = (head or 0) + 1
+            if self._create_record(folder, version, record):
+                return self._load(qualified_name, version)
+            time.sleep(random.uniform(0, min(0.05, 0.0005 * 2 ** attempt)))
+        raise Conflict(f"dataset {qualified_name}: other writers moved the head "
+                       f"{MAX_COMMIT_ATTEMPTS} times while this change was being committed; "
+                       "nothing was committed, try again")
+
+    @staticmethod
+    def _create_record(folder: Path, version: int, record: dict[str, Any]) -> bool:
+        """Write version ``version`` unless it exists: the compare-and-swap of the head."""
+        versions = folder / "versions"
+        versions.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=versions, prefix=".tmp-")
+        try:
+            with os.fdopen(fd, "w") as out:
+                json.dump(record, out)
+            os.link(tmp, versions / f"{version:08d}.json")
+        except FileExistsError:
+            return False
         finally:
             os.unlink(tmp)
-
-    def push_directory(self, directory: Path, qualified_name: str,
-                       message: str = "") -> DatasetVersion:
-        """A new version holding exactly the files under ``directory``."""
-        directory = Path(directory)
-        if not directory.is_dir():
-            raise NotFound(f"directory {str(directory)!r} does not exist")
-        head = self.head(qualified_name)
-        old = self._load(qualified_name, head).files if head is not None else {}
-        changes = [Change(ChangeKind.WRITE, rel, directory / rel)
-                   for rel in _walk_files(directory)]
-        changes += [Change(ChangeKind.DELETE, rel) for rel in old
-                    if not (directory / rel).is_file()]
-        return self.commit(qualified_name, head, changes, message)
+        _write_atomic(folder / "HEAD", str(version))
+        return True
 
 
-def _walk_files(directory: Path) -> list[str]:
-    root = directory.resolve()
-    out = []
-    for path in sorted(directory.rglob("*")):
-        if path.is_symlink() and not path.resolve().is_relative_to(root):
-            raise ValidationError(f"{str(path)!r} is a symlink that leaves {str(directory)!r}")
-        if path.is_file():
-            out.append(path.relative_to(directory).as_posix())
-    return out
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent)
-    with os.fdopen(fd, "w") as out:
-        out.write(text)
-    os.replace(tmp, path)
-
-
-class LocalMaterializer:
-    """Dataset versions as read-only directory trees of hard links into the blob store,
-    built once per version and reused by every call and instance of the worker."""
-
-    def __init__(self, store: FilesystemDatasetStore, cache: str | os.PathLike[str]) -> None:
-        self.store = store
-        self.cache = Path(cache)
-        self.cache.mkdir(parents=True, exist_ok=True)
-
-    def materialize(self, version: DatasetVersion) -> Path:
-        target = self.cache / version.namespace / version.name / str(version.version)
-        if (target / ".brass-complete").exists():
-            return target / "files"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=".staging-"))
-        for rel, entry in version.files.items():
-            dest = staging / "files" / rel
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            blob = self.store.verify_blob(entry, rel)
-            try:
-                os.link(blob, dest)
-            except OSError:  # another filesystem: a copy is the only way
-                shutil.copyfile(blob, dest)
-                os.chmod(dest, 0o444)
-        (staging / "files").mkdir(exist_ok=True)
-        (staging / ".brass-complete").touch()
-        try:
-            os.rename(staging, target)
-        except OSError:  # another process of this worker's host finished first
-            shutil.rmtree(staging, ignore_errors=True)
-        return target / "files"
+def open_dataset_store(root: Path) -> FilesystemDatasetStore:
+    """The dataset store of an installation, with the object store it is configured for
+    (``BRASS_BLOB_STORE``)."""
+    return FilesystemDatasetStore(root, blob_store_from_env(root))

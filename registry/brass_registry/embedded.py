@@ -24,10 +24,10 @@ from brass._manifest import RuntimeKind, ServiceManifest
 from brass._payloads import default_payload_dir
 
 from .api import registry_router
-from .dataset_api import dataset_router
 from .bundled import bundled_manifests
 from .catalog import ServiceCatalog
 from .controller import ReplicaController
+from .dataset_api import dataset_router
 from .datasets import open_dataset_store
 from .identity import Action, TokenStore
 from .runtimes import ProcessRuntime

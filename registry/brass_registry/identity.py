@@ -11,6 +11,7 @@ import hashlib
 import json
 import secrets
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -94,12 +95,26 @@ class TokenStore:
         return identity
 
 
-def authorize(identity: Identity | None, action: Action, resource: str) -> Identity:
+# Whether an identity owns a namespace. Datasets belong to the owners of their namespace
+# (``dataset_access.NamespaceOwners`` reads them from Redis before deciding).
+OwnerCheck = Callable[[Identity, str], bool]
+
+
+def authorize(identity: Identity | None, action: Action, resource: str,
+              owns: OwnerCheck | None = None) -> Identity:
     """The identity, if it may perform ``action`` on ``resource``; else Unauthorized or
-    Forbidden. The one place where access is decided."""
+    Forbidden. The one place where access is decided. With ``owns``, the identity must also
+    own the namespace of ``resource`` (``ns/name[@version]``); admins may do everything."""
     if identity is None:
         raise Unauthorized("missing or unknown API token: send 'Authorization: Bearer <token>'"
                            " (brass up writes one to ~/.brass/token)")
-    if identity.is_admin or action.value in identity.scopes:
+    if identity.is_admin:
         return identity
-    raise Forbidden(f"{identity.name} may not {action.value} {resource}")
+    if action.value not in identity.scopes:
+        raise Forbidden(f"{identity.name} may not {action.value} {resource}")
+    namespace = resource.partition("/")[0]
+    if owns is not None and not owns(identity, namespace):
+        raise Forbidden(f"{identity.name} may not {action.value} {resource}: namespace "
+                        f"{namespace!r} belongs to its owners; one of them or an admin can "
+                        f"add {identity.name} to them")
+    return identity

@@ -24,6 +24,7 @@ from ._exceptions import (
                           ValidationError,
 )
 from ._manifest import ServiceManifest
+from ._pipeline import Pipeline, PipelineSpec
 from ._references import DatasetRef, ServiceRef, Version
 from ._resources import DataResource, WritableResource
 from ._service import Service, build_manifest, data_resource, input, output, startup
@@ -76,6 +77,8 @@ __all__ = [
     "Mesh",
     "NotFound",
     "PayloadTooLarge",
+    "Pipeline",
+    "PipelineSpec",
     "PointCloud",
     "Pose",
     "RateLimited",

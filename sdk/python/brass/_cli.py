@@ -4,19 +4,18 @@
     brass services [REF]
     brass call REF METHOD [--input NAME=JSON|@FILE ...] [--map RES=DATASET ...] [--job]
     brass jobs show|wait|cancel ID
-    brass dataset push DIR NS/NAME | ls [NS/NAME[@V]]
+    brass dataset push|pull|ls|versions|diff|tag ...   (see brass/_dataset_cli.py)
+    brass ros replay BAG --topic T --service NS/NAME --method M   (see brass/ros/_cli.py)
     brass_load_service NS/NAME --module PKG.MOD:CLASS [--version V] [--replicas N]
 """
 
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import signal
 import sys
-import tarfile
 import time
 from pathlib import Path
 from typing import Any
@@ -24,9 +23,10 @@ from typing import Any
 from ._client import Client, MethodProxy, ServiceProxy
 from ._codec import encode_verbose
 from ._config import DEFAULT_PORT, BrassHome
+from ._dataset_cli import add_dataset_parser
 from ._exceptions import BrassError, DeclarationError
 from ._manifest import Runtime
-from ._references import DatasetRef, ServiceRef
+from ._references import ServiceRef
 
 
 def _print_json(value: Any) -> None:
@@ -163,40 +163,6 @@ def cmd_jobs(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_dataset(args: argparse.Namespace) -> int:
-    with Client(args.url, timeout_s=3600) as client:
-        if args.action == "push":
-            ref = DatasetRef.parse(args.name)
-            data = _tar_directory(Path(args.directory))
-            result = client._send("PUT", f"/v1/datasets/{ref.namespace}/{ref.name}",
-                                  content=data, headers={"content-type": "application/x-tar"})
-            info = result.json()
-            print(f"{info['dataset']}@{info['version']}: {info['files']} files")
-        elif args.name:
-            ref = DatasetRef.parse(args.name)
-            found = client.get_json(f"/v1/datasets/{ref.namespace}/{ref.name}/{ref.selector}")
-            print(f"{found['dataset']}@{found['version']}")
-            for path, entry in sorted(found["files"].items()):
-                print(f"  {entry['size']:>12d}  {path}")
-        else:
-            for entry in client.get_json("/v1/datasets")["datasets"]:
-                print(f"{entry['dataset']:40s} versions {entry['versions']}")
-    return 0
-
-
-def _tar_directory(directory: Path) -> bytes:
-    if not directory.is_dir():
-        raise SystemExit(f"{directory} is not a directory")
-    from tqdm import tqdm
-
-    files = sorted(p for p in directory.rglob("*") if p.is_file())
-    buffer = io.BytesIO()
-    with tarfile.open(fileobj=buffer, mode="w") as archive:
-        for path in tqdm(files, desc="packing", unit="file", file=sys.stderr):
-            archive.add(path, arcname=path.relative_to(directory).as_posix())
-    return buffer.getvalue()
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="brass", description="Brass: robotics algorithms as "
                                      "versioned cloud services.")
@@ -243,23 +209,20 @@ def build_parser() -> argparse.ArgumentParser:
     jobs.add_argument("job_id")
     jobs.set_defaults(func=cmd_jobs)
 
-    dataset = sub.add_parser("dataset", help="push or list datasets")
-    dataset.add_argument("action", choices=("push", "ls"))
-    dataset.add_argument("directory_or_name", nargs="*", metavar="ARG",
-                         help="push: DIR NS/NAME;  ls: [NS/NAME[@VERSION]]")
-    dataset.set_defaults(func=_dataset_args)
+    add_dataset_parser(sub)
+
+    ros = sub.add_parser("ros", help="ROS interop: 'brass ros replay BAG ...' (brass[ros])",
+                         add_help=False)
+    ros.add_argument("-h", "--help", dest="ros_help", action="store_true")
+    ros.add_argument("ros_args", nargs=argparse.REMAINDER)
+    ros.set_defaults(func=_ros_command)
     return parser
 
 
-def _dataset_args(args: argparse.Namespace) -> int:
-    values = args.directory_or_name
-    if args.action == "push":
-        if len(values) != 2:
-            raise SystemExit("usage: brass dataset push DIR NS/NAME")
-        args.directory, args.name = values
-    else:
-        args.name = values[0] if values else None
-    return cmd_dataset(args)
+def _ros_command(args: argparse.Namespace) -> int:
+    from .ros._cli import main as ros_main  # needs the 'ros' extra; imported only here
+
+    return ros_main(["--help"] * args.ros_help + args.ros_args, args.url)
 
 
 def main(argv: list[str] | None = None) -> int:

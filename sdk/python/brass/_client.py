@@ -82,6 +82,15 @@ class Client:
         return dict(self.put_json(path, {"manifest": manifest.model_dump(mode="json"),
                                          "replicas": replicas}))
 
+    def load_pipeline(self, spec: Any) -> dict[str, Any]:
+        """Register a ``PipelineSpec`` (or its JSON as a dict); it is then called like a
+        service."""
+        from ._pipeline import PipelineSpec
+
+        spec = spec if isinstance(spec, PipelineSpec) else PipelineSpec.model_validate(spec)
+        path = f"/v1/pipelines/{spec.namespace}/{spec.name}/{spec.version}"
+        return dict(self.put_json(path, spec.model_dump(mode="json")))
+
     def call(self, ref: ServiceRef, method: str, inputs: dict[str, Any],
              data_mapping: dict[str, str] | None = None, timeout_s: float | None = None,
              mode: str = "sync") -> httpx.Response:

@@ -68,6 +68,12 @@ class Encoding(str, Enum):
 
 
 def encode_binary(tree: Any) -> bytes:
+    return b"".join(encode_binary_parts(tree))
+
+
+def encode_binary_parts(tree: Any) -> list[bytes | memoryview]:
+    """The binary encoding as a list of buffers (arrays not copied), for writers that can
+    send them as they are (``os.writev``)."""
     arrays: list[np.ndarray] = []
 
     def default(obj: Any) -> Any:
@@ -81,14 +87,14 @@ def encode_binary(tree: Any) -> bytes:
         raise TypeError(f"cannot encode {type(obj).__name__}")
 
     head = msgpack.packb(tree, default=default, use_bin_type=True)
-    parts = [head]
+    parts: list[bytes | memoryview] = [head]
     offset = len(head)
     for array in arrays:
         pad = (-(offset + 5)) % _ALIGN
         parts.append(bytes([_NIL]) * pad + struct.pack(">BI", _BIN32, array.nbytes))
         parts.append(_raw_bytes(array))
         offset += pad + 5 + array.nbytes
-    return b"".join(parts)
+    return parts
 
 
 def _little_endian(array: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 PROGRESS_INTERVAL_S = 0.1
 CANCEL_CHECK_INTERVAL_S = 0.2
@@ -21,6 +22,9 @@ class CallContext:
     in_startup: bool = False
     on_progress: Callable[[float, str], None] | None = None
     check_cancelled: Callable[[], bool] | None = None
+    # service-to-service calls: (service, method, args, kwargs, timeout) -> outputs
+    peer_call: Callable[..., Any] | None = None
+    identity: str = ""  # the end-user the call is made for
     _last_progress: float = field(default=0.0, repr=False)
     _last_cancel_check: float = field(default=0.0, repr=False)
     _cancelled: bool = field(default=False, repr=False)
@@ -32,6 +36,14 @@ class CallContext:
                                  >= PROGRESS_INTERVAL_S):
             self._last_progress = now
             self.on_progress(fraction, message)
+
+    def call(self, service: str, method: str, args: tuple[Any, ...], kwargs: dict[str, Any],
+             timeout_s: float | None) -> Any:
+        if self.peer_call is None or self.in_startup:
+            from ._exceptions import BadRequest
+
+            raise BadRequest("self.call is available inside a served method only")
+        return self.peer_call(service, method, args, kwargs, timeout_s)
 
     def is_cancelled(self) -> bool:
         now = time.monotonic()

@@ -62,6 +62,8 @@ F_BODY_REF = "body_ref"
 F_MAPPING = "mapping"
 F_IDENTITY = "identity"
 F_JOB = "job"
+F_CHAIN = "chain"  # JSON list of the services a service-to-service call came through
+F_KEEP_REPLY = "keep_reply"  # a pipeline step: the reply stays in the payload store
 F_MAY_REPEAT = "may_repeat"  # the client chose the id: it may send the same request again
 # fields of a reply entry (besides F_ID, F_BODY, F_BODY_REF)
 F_STATUS = "status"

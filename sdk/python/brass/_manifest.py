@@ -20,6 +20,7 @@ MANIFEST_SCHEMA = 1
 class RuntimeKind(str, Enum):
     PROCESS = "process"
     DOCKER = "docker"
+    PIPELINE = "pipeline"  # run by the gateway: steps that call other services
 
 
 class ResourceType(str, Enum):
@@ -66,6 +67,7 @@ class Runtime(BaseModel):
     entry: str | None = None
     image: str | None = None
     path: str | None = None  # process runtime: a directory to put on the worker's PYTHONPATH
+    pipeline: dict[str, Any] | None = None  # pipeline runtime: the checked PipelineSpec
 
     @model_validator(mode="after")
     def _one_target(self) -> Runtime:
@@ -73,6 +75,8 @@ class Runtime(BaseModel):
             raise ValueError("a process runtime needs entry 'package.module:Class'")
         if self.kind is RuntimeKind.DOCKER and not self.image:
             raise ValueError("a docker runtime needs an image tag")
+        if self.kind is RuntimeKind.PIPELINE and not self.pipeline:
+            raise ValueError("a pipeline runtime needs its pipeline spec")
         return self
 
 

@@ -21,10 +21,13 @@ from . import _keys
 
 INLINE_LIMIT = 64 * 1024
 PAYLOAD_TTL_S = 3600
+IOV_MAX = 1024
 
 
 class PayloadStore(Protocol):
     def put(self, data: bytes | memoryview) -> str: ...
+
+    def put_parts(self, parts: list[bytes | memoryview]) -> str: ...
 
     def get(self, ref: str) -> bytes | mmap.mmap: ...
 
@@ -39,12 +42,17 @@ class FilePayloadStore:
         self.directory.mkdir(parents=True, exist_ok=True, mode=0o700)
 
     def put(self, data: bytes | memoryview) -> str:
-        ref = secrets.token_hex(16)
-        tmp = self.directory / f".{ref}.tmp"
-        with open(tmp, "wb") as out:
-            out.write(data)
-        os.replace(tmp, self.directory / ref)
-        return ref
+        return self.put_parts([data])
+
+    def put_parts(self, parts: list[bytes | memoryview]) -> str:
+        """Store the concatenation of ``parts`` without joining them in memory first."""
+        writer = self.create()
+        writer.write_parts(parts)
+        return writer.finish()
+
+    def create(self) -> PayloadWriter:
+        """A payload written piece by piece (a request body as it arrives)."""
+        return PayloadWriter(self.directory)
 
     def _path(self, ref: str) -> Path:
         if not ref.isalnum():
@@ -79,6 +87,37 @@ class FilePayloadStore:
         return removed
 
 
+class PayloadWriter:
+    """A payload file being written; ``finish`` makes it visible under its id."""
+
+    def __init__(self, directory: Path) -> None:
+        self.ref = secrets.token_hex(16)
+        self.directory = directory
+        self.tmp = directory / f".{self.ref}.tmp"
+        self.fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        self.size = 0
+
+    def write_parts(self, parts: list[bytes | memoryview]) -> None:
+        pending = [memoryview(p).cast("B") for p in parts if len(p)]
+        while pending:
+            written = os.writev(self.fd, pending[:IOV_MAX])
+            self.size += written
+            while pending and written >= len(pending[0]):
+                written -= len(pending[0])
+                pending.pop(0)
+            if pending and written:
+                pending[0] = pending[0][written:]
+
+    def finish(self) -> str:
+        os.close(self.fd)
+        os.replace(self.tmp, self.directory / self.ref)
+        return self.ref
+
+    def abort(self) -> None:
+        os.close(self.fd)
+        self.tmp.unlink(missing_ok=True)
+
+
 class RedisPayloadStore:
     """Payloads as Redis strings with a TTL (for hosts that share only the broker)."""
 
@@ -89,6 +128,9 @@ class RedisPayloadStore:
         ref = secrets.token_hex(16)
         self.redis.set(_keys.payload(ref), bytes(data), ex=PAYLOAD_TTL_S)  # type: ignore[attr-defined]
         return ref
+
+    def put_parts(self, parts: list[bytes | memoryview]) -> str:
+        return self.put(b"".join(parts))
 
     def get(self, ref: str) -> bytes:
         data = self.redis.get(_keys.payload(ref))  # type: ignore[attr-defined]

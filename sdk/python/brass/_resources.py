@@ -31,6 +31,38 @@ def clean_path(path: str, where: str = "path") -> str:
     return "/".join(parts)
 
 
+def dataset_tree(directory: Path) -> dict[str, Path]:
+    """The files under ``directory`` as dataset path -> local file, in path order (what a
+    push uploads). Symlinks that stay inside the tree are followed and stored as the files
+    they point to; one that leaves the tree is refused, so a push never shares more than
+    the folder the user named."""
+    root = Path(directory)
+    if not root.is_dir():
+        raise NotFound(f"directory {str(directory)!r} does not exist")
+    real_root = root.resolve()
+    files: dict[str, Path] = {}
+    for current, dirs, names in os.walk(root, followlinks=True):
+        here = Path(current)
+        real = here.resolve()
+        if not real.is_relative_to(real_root):
+            raise ValidationError(f"{str(here)!r} is a symlink that leaves {str(root)!r}; "
+                                  "copy what it points to into the tree to push it")
+        if real in {(root / up).resolve() for up in here.relative_to(root).parents}:
+            dirs.clear()  # a symlink loop back to a folder above: walked already
+            continue
+        dirs.sort()
+        for name in names:
+            path = here / name
+            if path.is_symlink() and not path.resolve().is_relative_to(real_root):
+                raise ValidationError(f"{str(path)!r} is a symlink that leaves {str(root)!r};"
+                                      " copy what it points to into the tree to push it")
+            if not path.is_file():
+                raise ValidationError(f"{str(path)!r} is not a regular file (a broken "
+                                      "symlink, a socket or a device); remove it to push")
+            files[path.relative_to(root).as_posix()] = path
+    return dict(sorted(files.items()))
+
+
 class ChangeKind(str, Enum):
     WRITE = "write"
     APPEND = "append"
@@ -79,14 +111,24 @@ class DataResource:
             raise self._missing(path)
         return sorted(os.listdir(local))
 
+    def _read_only(self) -> Forbidden:
+        return Forbidden(f"data resource {self.name!r} ({self.dataset}@{self.version}) is "
+                         "read-only; declare it with @data_resource(..., writable=True) to "
+                         "write; nothing was changed")
+
     def open(self, path: str, mode: str = "rb") -> IO[Any]:
         if any(c in mode for c in "wax+"):
-            raise Forbidden(f"data resource {self.name!r} is read-only; declare it with "
-                            "writable=True to write")
+            raise self._read_only()
         local = self._resolve(path)
         if not local.is_file():
             raise self._missing(path)
         return open(local, mode)
+
+    def remove(self, path: str) -> None:
+        raise self._read_only()
+
+    def checkpoint(self) -> int:
+        raise self._read_only()
 
 
 @dataclass

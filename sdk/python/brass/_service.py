@@ -30,7 +30,7 @@ C = TypeVar("C", bound=type)
 _METHOD_ATTR = "__brass_method__"
 _STARTUP_ATTR = "__brass_startup__"
 _RESOURCES_ATTR = "__brass_resources__"
-RESERVED_METHOD_NAMES = frozenset({"call", "progress", "data_resources", "cancelled"})
+RESERVED_METHOD_NAMES = frozenset({"call", "caller", "progress", "data_resources", "cancelled"})
 
 
 @dataclass
@@ -155,7 +155,8 @@ class Service:
 
     Inside a method: ``self.data_resources[name]`` gives the mapped resources,
     ``self.progress(fraction, message)`` reports progress of a job (and raises ``Cancelled``
-    when the job was cancelled).
+    when the job was cancelled), and ``self.call(service, method, ...)`` calls another
+    service.
     Methods must not rebind or add attributes of ``self``: only ``@startup`` may.
     """
 
@@ -192,9 +193,27 @@ class Service:
             raise Cancelled(f"job {context.request_id} was cancelled")
 
     @property
+    def caller(self) -> str:
+        """The identity the running call is made for (the end-user, also through
+        service-to-service calls and pipelines)."""
+        context = self.__dict__.get("_brass_context")
+        return context.identity if context is not None else ""
+
+    @property
     def cancelled(self) -> bool:
         context = self.__dict__.get("_brass_context")
         return bool(context is not None and context.is_cancelled())
+
+
+    def call(self, service: str, method: str, *args: Any, timeout_s: float | None = None,
+             **kwargs: Any) -> Any:
+        """Call another service's method from inside a method: ``self.call('brass/
+        pointcloud_filter', 'crop', cloud, ...)``. The end-user's identity and the deadline
+        carry over; outputs come back as from ``brass.connect``."""
+        context = self.__dict__.get("_brass_context")
+        if context is None:
+            raise StatelessnessError("self.call is only available while serving a call")
+        return context.call(service, method, args, kwargs, timeout_s)
 
 
 def method_specs(cls: type) -> list[MethodSpec]:

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from . import _keys
-from ._codec import decode_binary, encode_binary
+from ._codec import decode_binary, encode_binary_parts
 from ._context import CallContext
 from ._exceptions import (
     BrassError,
@@ -35,9 +35,11 @@ from ._exceptions import (
     InternalError,
     NotFound,
     StatelessnessError,
+    ValidationError,
 )
 from ._invoke import read_inputs, write_outputs
 from ._payloads import INLINE_LIMIT, FilePayloadStore, PayloadStore, RedisPayloadStore
+from ._peer import CallOrigin, PeerCaller
 from ._references import ServiceRef
 from ._resources import DataResource, WritableResource
 from ._service import MethodSpec, Service, method_specs, startup_methods
@@ -152,6 +154,7 @@ class Worker:
         self.inflight: list[str] = []  # entries read but not yet answered
         self.call_time_ema_s = 0.0
         self._datasets: Any = None
+        self._peers: PeerCaller | None = None
 
     # -- lifecycle
     def run(self) -> None:
@@ -323,13 +326,16 @@ class Worker:
                            f"{sorted(self.specs)}")
         body = self._body(fields)
         tree = decode_binary(body)
-        inputs = read_inputs(spec, tree.get("inputs", {}) if isinstance(tree, dict) else tree)
+        raw_inputs = tree.get("inputs", {}) if isinstance(tree, dict) else tree
+        inputs = read_inputs(spec, self._resolve_references(raw_inputs))
         mapping = json.loads(fields.get(_keys.F_MAPPING, b"{}") or b"{}")
         readonly, writable = self._attach(mapping)
         instance = self.pool.get(readonly)
         context = CallContext(rid, method, on_progress=self._progress_reporter(job_key),
                               check_cancelled=(lambda: bool(self.redis.exists(
-                                  _keys.cancel(rid)))) if job_key else None)
+                                  _keys.cancel(rid)))) if job_key else None,
+                              peer_call=self._peer_caller(fields),
+                              identity=fields.get(_keys.F_IDENTITY, b"").decode())
         instance.data_resources.clear()
         instance.data_resources.update(readonly)
         instance.data_resources.update(writable)
@@ -350,6 +356,37 @@ class Worker:
                 resource.discard()
         return outputs, used
 
+    def _resolve_references(self, inputs: Any) -> Any:
+        """Pipeline inputs given as ``{"$ref": {"payload": id, "output": name}}``: an output
+        of an earlier step, read from the payload store where its worker left it, so the
+        data moves worker to worker without passing through the gateway."""
+        if not isinstance(inputs, dict):
+            return inputs
+        resolved = dict(inputs)
+        for name, value in inputs.items():
+            if isinstance(value, dict) and value.keys() == {"$ref"}:
+                target = value["$ref"]
+                try:
+                    tree = decode_binary(self.payloads.get(str(target["payload"])))  # type: ignore[arg-type]
+                    resolved[name] = tree["outputs"][target["output"]]
+                except (KeyError, TypeError, FileNotFoundError):
+                    raise ValidationError(f"input {name!r}: the referenced output {target!r}"
+                                          " is gone") from None
+        return resolved
+
+    def _peer_caller(self, fields: dict[str, bytes]) -> Any:
+        origin = CallOrigin(
+            identity=fields.get(_keys.F_IDENTITY, b"anonymous").decode(),
+            deadline_ms=int(fields.get(_keys.F_DEADLINE, b"0") or 0),
+            chain=tuple(json.loads(fields.get(_keys.F_CHAIN) or b"[]")) or (self.config.service,))
+
+        def call(service: str, method: str, args: tuple[Any, ...], kwargs: dict[str, Any],
+                 timeout_s: float | None) -> Any:
+            if self._peers is None:
+                self._peers = PeerCaller(self.redis, self.config.worker_id, self.payloads)
+            return self._peers.call(origin, service, method, args, kwargs, timeout_s)
+        return call
+
     def _body(self, fields: dict[str, bytes]) -> Any:
         ref = fields.get(_keys.F_BODY_REF)
         if ref:
@@ -368,11 +405,12 @@ class Worker:
     # -- data resources
     def _dataset_access(self) -> Any:
         if self._datasets is None:
-            from brass_registry.datasets import FilesystemDatasetStore, LocalMaterializer
+            from brass_registry.datasets import open_dataset_store
+            from brass_registry.materialize import LocalMaterializer
 
-            store = FilesystemDatasetStore(self.config.home / "datasets")
-            self._datasets = (store, LocalMaterializer(store, self.config.home / "cache" /
-                                                       "datasets"))
+            store = open_dataset_store(self.config.home / "datasets")
+            self._datasets = (store, LocalMaterializer(store.blobs, self.config.home /
+                                                       "cache" / "datasets"))
         return self._datasets
 
     def _attach(self, mapping: dict[str, Any]) -> tuple[dict[str, DataResource],
@@ -401,7 +439,8 @@ class Worker:
         def commit(changes: list[Any]) -> tuple[int, Path]:
             store, materializer = self._dataset_access()
             version = store.commit(resource.dataset, resource.version, changes,
-                                   message=f"checkpoint of {self.config.service}")
+                                   message=f"checkpoint of {self.config.service}",
+                                   author=self.config.service)
             return version.version, materializer.materialize(version)
         return commit
 
@@ -412,7 +451,8 @@ class Worker:
                 store, _ = self._dataset_access()
                 version = store.commit(resource.dataset, resource.version,
                                        list(resource.changes.values()),
-                                       message=f"call {rid} of {self.config.service}")
+                                       message=f"call {rid} of {self.config.service}",
+                                       author=self.config.service)
                 committed[name] = version.version
             else:
                 committed[name] = resource.version  # a checkpoint may have moved it
@@ -421,11 +461,14 @@ class Worker:
     # -- the reply
     def _prepare_finish(self, entry_id: bytes, rid: str, fields: dict[str, bytes],
                         job_key: str, status: int, tree: dict[str, Any]) -> _Finish:
-        encoded = encode_binary(tree)
+        parts = encode_binary_parts(tree)
         reply_to = fields.get(_keys.F_REPLY_TO, b"").decode()
-        ref = ""
-        if len(encoded) > INLINE_LIMIT and reply_to:
-            ref = self.payloads.put(encoded)
+        ref, encoded = "", b""
+        keep = fields.get(_keys.F_KEEP_REPLY) == b"1" and status == 200
+        if reply_to and (keep or sum(len(p) for p in parts) > INLINE_LIMIT):
+            ref = self.payloads.put_parts(parts)  # written as they are: no joined copy
+        else:
+            encoded = b"".join(parts)
         state = ("succeeded" if status == 200 else "cancelled" if status == 499 else "failed")
         body_ref = fields.get(_keys.F_BODY_REF)
         return _Finish(entry_id, rid,

@@ -1,0 +1,275 @@
+"""The object store: content-addressed blobs, each named by the SHA-256 of its content.
+
+A blob is stored once however many datasets, versions and paths hold it. ``BlobStore`` is
+the interface every dataset component uses; ``FilesystemBlobStore`` keeps
+``<root>/<sha[:2]>/<sha>`` (under the Brass home by default, a shared volume in compose) as
+read-only files, so worker caches can hard-link them; ``S3BlobStore`` (``s3_blobs.py``)
+keeps the same keys in an S3-compatible bucket. ``blob_store_from_env`` picks one.
+
+Content is checked against its name on the way in (an upload whose bytes do not hash to
+the name it was sent under is refused) and on the way out (a corrupt blob is reported and
+never served).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import tempfile
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO, Protocol
+
+from brass._exceptions import InternalError, NotFound, ValidationError
+
+CHUNK = 1 << 20
+_DIGEST_RE = re.compile(r"^[0-9a-f]{64}$")
+BLOB_STORE_ENV = "BRASS_BLOB_STORE"        # unset or "file": filesystem; "s3://bucket/prefix"
+S3_ENDPOINT_ENV = "BRASS_S3_ENDPOINT_URL"  # e.g. a MinIO, Ceph or moto server
+
+
+@dataclass(frozen=True)
+class Blob:
+    digest: str  # sha256 hex of the content
+    size: int
+
+
+def check_digest(digest: str) -> str:
+    if not isinstance(digest, str) or not _DIGEST_RE.match(digest):
+        raise ValidationError(f"blob id {digest!r}: expected a SHA-256 digest as 64 lowercase "
+                              "hex digits")
+    return digest
+
+
+def sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def corrupt(digest: str, where: str) -> InternalError:
+    return InternalError(f"{where}: blob {digest[:12]} is corrupt (its content no longer "
+                         "matches its hash); not served. Push the file again to repair it.")
+
+
+def missing_blob(digest: str, where: str) -> NotFound:
+    return NotFound(f"{where}: blob {digest[:12]} is missing from the object store")
+
+
+class BlobWriter(Protocol):
+    """An upload in progress: bytes are hashed as they arrive."""
+
+    def write(self, data: bytes) -> None: ...
+
+    def commit(self, digest: str | None = None) -> Blob:
+        """Store the bytes as ``digest``; ValidationError (nothing stored) if they hash to
+        something else. ``None`` trusts the content (it was made here, not sent)."""
+        ...
+
+    def abort(self) -> None: ...
+
+
+class BlobStore(Protocol):
+    def sizes(self, digests: Iterable[str]) -> dict[str, int]:
+        """Sizes of the given blobs that are stored; absent ones are left out."""
+        ...
+
+    def put_file(self, path: Path) -> Blob: ...
+
+    def writer(self) -> BlobWriter: ...
+
+    def read(self, digest: str, where: str) -> bytes:
+        """The whole content, verified."""
+        ...
+
+    def fetch(self, digest: str, dest: Path, where: str) -> Blob:
+        """A verified copy of the blob at ``dest`` (atomically: complete or absent)."""
+        ...
+
+    def local_path(self, digest: str) -> Path | None:
+        """The blob as a local file that may be hard-linked, if this store has one."""
+        ...
+
+    def verify(self, digest: str, where: str) -> None: ...
+
+    def describe(self) -> str: ...
+
+
+def missing(store: BlobStore, digests: Iterable[str]) -> list[str]:
+    """Which of ``digests`` the store lacks, in the order given, each once."""
+    wanted = list(dict.fromkeys(check_digest(d) for d in digests))
+    present = store.sizes(wanted)
+    return [d for d in wanted if d not in present]
+
+
+def put_bytes(store: BlobStore, data: bytes) -> Blob:
+    writer = store.writer()
+    writer.write(data)
+    return writer.commit(hashlib.sha256(data).hexdigest())
+
+
+def put_chunks(store: BlobStore, digest: str, chunks: Iterable[bytes]) -> Blob:
+    writer = store.writer()
+    try:
+        for chunk in chunks:
+            writer.write(chunk)
+    except BaseException:
+        writer.abort()
+        raise
+    return writer.commit(digest)
+
+
+class Readable(Protocol):
+    def readinto(self, buffer: memoryview) -> int | None: ...
+
+
+def copy_hashing(source: Readable, target: BinaryIO) -> tuple[str, int]:
+    """Copy ``source`` to ``target`` in one pass, hashing on the way: (digest, size)."""
+    digest, size = hashlib.sha256(), 0
+    view = memoryview(bytearray(CHUNK))
+    while n := source.readinto(view):
+        digest.update(view[:n])
+        target.write(view[:n])
+        size += n
+    return digest.hexdigest(), size
+
+
+class _FileWriter:
+    def __init__(self, store: FilesystemBlobStore) -> None:
+        self.store = store
+        fd, name = tempfile.mkstemp(dir=store.tmp, prefix="upload-")
+        self.path = Path(name)
+        self.file = os.fdopen(fd, "wb")
+        self.hash = hashlib.sha256()
+        self.size = 0
+
+    def write(self, data: bytes) -> None:
+        self.hash.update(data)
+        self.file.write(data)
+        self.size += len(data)
+
+    def commit(self, digest: str | None = None) -> Blob:
+        self.file.close()
+        actual = self.hash.hexdigest()
+        digest = actual if digest is None else digest
+        if actual != check_digest(digest):
+            self.abort()
+            raise ValidationError(f"blob {digest[:12]}: the content sent hashes to "
+                                  f"{actual[:12]} (corrupted in transit, or sent under the "
+                                  "wrong name); nothing was stored")
+        self.store.adopt(self.path, digest)
+        return Blob(digest, self.size)
+
+    def abort(self) -> None:
+        self.file.close()
+        self.path.unlink(missing_ok=True)
+
+
+class FilesystemBlobStore:
+    """Blobs as read-only files under one directory."""
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root)
+        self.tmp = self.root / ".tmp"
+        self.tmp.mkdir(parents=True, exist_ok=True)
+
+    def describe(self) -> str:
+        return f"filesystem {self.root}"
+
+    def path(self, digest: str) -> Path:
+        check_digest(digest)
+        return self.root / digest[:2] / digest
+
+    def sizes(self, digests: Iterable[str]) -> dict[str, int]:
+        out = {}
+        for digest in digests:
+            try:
+                out[digest] = self.path(digest).stat().st_size
+            except FileNotFoundError:
+                continue
+        return out
+
+    def adopt(self, tmp: Path, digest: str) -> None:
+        """Move a complete, verified file into place as ``digest`` (or drop it if a blob of
+        that content is there already)."""
+        target = self.path(digest)
+        if target.exists():
+            tmp.unlink()
+            return
+        os.chmod(tmp, 0o444)
+        target.parent.mkdir(exist_ok=True)
+        os.replace(tmp, target)
+
+    def put_file(self, path: Path) -> Blob:
+        """Store a file's content (read once: hashed while it is copied)."""
+        fd, name = tempfile.mkstemp(dir=self.tmp, prefix="put-")
+        try:
+            with os.fdopen(fd, "wb") as out, open(path, "rb") as source:
+                digest, size = copy_hashing(source, out)
+            self.adopt(Path(name), digest)
+        except BaseException:
+            Path(name).unlink(missing_ok=True)
+            raise
+        return Blob(digest, size)
+
+    def writer(self) -> BlobWriter:
+        return _FileWriter(self)
+
+    def local_path(self, digest: str) -> Path | None:
+        path = self.path(digest)
+        return path if path.exists() else None
+
+    def _existing(self, digest: str, where: str) -> Path:
+        path = self.path(digest)
+        if not path.exists():
+            raise missing_blob(digest, where)
+        return path
+
+    def verify(self, digest: str, where: str) -> None:
+        if sha256_file(self._existing(digest, where)) != digest:
+            raise corrupt(digest, where)
+
+    def read(self, digest: str, where: str) -> bytes:
+        data = self._existing(digest, where).read_bytes()
+        if hashlib.sha256(data).hexdigest() != digest:
+            raise corrupt(digest, where)
+        return data
+
+    def fetch(self, digest: str, dest: Path, where: str) -> Blob:
+        fd, name = tempfile.mkstemp(dir=dest.parent, prefix=".fetch-")
+        try:
+            with os.fdopen(fd, "wb") as out, open(self._existing(digest, where), "rb") as src:
+                actual, size = copy_hashing(src, out)
+            if actual != digest:
+                raise corrupt(digest, where)
+            os.replace(name, dest)
+        except BaseException:
+            Path(name).unlink(missing_ok=True)
+            raise
+        return Blob(digest, size)
+
+    def digests(self) -> Iterator[str]:
+        """Every stored blob (for maintenance and tests)."""
+        for shard in sorted(self.root.glob("[0-9a-f][0-9a-f]")):
+            yield from sorted(p.name for p in shard.iterdir() if _DIGEST_RE.match(p.name))
+
+
+def blob_store_from_env(datasets_root: Path) -> BlobStore:
+    """The object store this installation is configured for: ``BRASS_BLOB_STORE`` unset (or
+    ``file``) keeps blobs under ``<datasets_root>/blobs``; ``s3://bucket/prefix`` keeps them
+    in that bucket (``BRASS_S3_ENDPOINT_URL`` for a non-AWS endpoint, credentials the usual
+    AWS way)."""
+    spec = os.environ.get(BLOB_STORE_ENV, "").strip()
+    if spec in ("", "file"):
+        return FilesystemBlobStore(datasets_root / "blobs")
+    if spec.startswith("s3://"):
+        from .s3_blobs import S3BlobStore
+
+        bucket, _, prefix = spec[len("s3://"):].partition("/")
+        return S3BlobStore(bucket, prefix, endpoint_url=os.environ.get(S3_ENDPOINT_ENV))
+    raise ValidationError(f"{BLOB_STORE_ENV}={spec!r}: expected 'file' or "
+                          "'s3://bucket[/prefix]'")

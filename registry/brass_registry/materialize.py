@@ -1,0 +1,107 @@
+"""Dataset versions as files on a worker's disk (the ``Materializer`` of contract 4).
+
+``LocalMaterializer`` builds each version once, as a directory tree of hard links to
+read-only blobs, and every later call and service instance of the worker (and of the other
+workers on the host, which share the cache) reuses it: attaching a warm version is one
+``stat``, however many gigabytes it holds. Blobs come from the object store's own files when
+it is on this disk, else they are downloaded once into ``<cache>/blobs``. Each blob is
+checked against its hash the first time this process links it (and again if its file
+changed since), so a corrupt blob is reported, never served.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import threading
+from pathlib import Path
+from typing import Protocol
+
+from .blobs import BlobStore, corrupt, sha256_file
+from .datasets import DatasetVersion, FileEntry
+
+COMPLETE = ".brass-complete"
+
+
+class Materializer(Protocol):
+    def materialize(self, version: DatasetVersion) -> Path: ...
+
+
+def _signature(path: Path) -> tuple[int, int, int]:
+    st = path.stat()
+    return (st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+class LocalMaterializer:
+    def __init__(self, blobs: BlobStore, cache: str | os.PathLike[str]) -> None:
+        self.blobs = blobs
+        self.cache = Path(cache)
+        self.blob_cache = self.cache / "blobs"
+        self.cache.mkdir(parents=True, exist_ok=True)
+        self._verified: dict[str, tuple[int, int, int]] = {}
+        self._lock = threading.Lock()
+
+    def path_of(self, version: DatasetVersion) -> Path:
+        return self.cache / "trees" / version.namespace / version.name / str(version.version)
+
+    def materialize(self, version: DatasetVersion) -> Path:
+        """The root of ``version``'s files, built now if no process of this host has yet."""
+        target = self.path_of(version)
+        if (target / COMPLETE).exists():
+            return target / "files"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=".staging-"))
+        try:
+            (staging / "files").mkdir()
+            for rel, entry in version.files.items():
+                dest = staging / "files" / rel
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                self._link(entry, f"dataset file {rel!r} of {version}", dest)
+            (staging / COMPLETE).touch()
+            os.rename(staging, target)
+        except OSError:
+            if not (target / COMPLETE).exists():
+                raise
+            # another process of this host finished the same version first
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+        return target / "files"
+
+    def _link(self, entry: FileEntry, where: str, dest: Path) -> None:
+        source = self._verified_blob(entry.blob, where)
+        try:
+            os.link(source, dest)
+        except OSError:  # another filesystem: a copy is the only way
+            shutil.copyfile(source, dest)
+            os.chmod(dest, 0o444)
+
+    def _verified_blob(self, digest: str, where: str) -> Path:
+        local = self.blobs.local_path(digest)
+        if local is not None:
+            if not self._check(local, digest):
+                raise corrupt(digest, where)
+            return local
+        cached = self.blob_cache / digest[:2] / digest
+        if cached.exists() and not self._check(cached, digest):
+            cached.unlink()  # our own download went bad: fetch it again
+        if not cached.exists():
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            self.blobs.fetch(digest, cached, where)  # verified on the way in
+            os.chmod(cached, 0o444)
+            with self._lock:
+                self._verified[digest] = _signature(cached)
+        return cached
+
+    def _check(self, path: Path, digest: str) -> bool:
+        """Whether ``path`` holds ``digest``: hashed the first time, and again only if the
+        file changed since."""
+        signature = _signature(path)
+        with self._lock:
+            if self._verified.get(digest) == signature:
+                return True
+        if sha256_file(path) != digest:
+            return False
+        with self._lock:
+            self._verified[digest] = signature
+        return True

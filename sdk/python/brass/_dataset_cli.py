@@ -1,0 +1,448 @@
+"""``brass dataset``: push, pull, ls, versions, diff and tag, and the transfer client that
+push and pull use (the protocol is described in ``brass_registry/dataset_api.py``).
+
+Push hashes the tree, asks the gateway which blobs it lacks, uploads only those (small
+files in tar batches, large ones one by one, each stored on arrival), then creates the
+version from the manifest; so a push that was interrupted uploads only what is still
+missing when it is run again. Pull fetches the manifest and only the blobs whose files are
+not in the target folder yet, checking each against its hash. Progress bars go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import os
+import shutil
+import sys
+import tarfile
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import IO, Any
+
+from ._client import Client, _error_of
+from ._exceptions import InternalError, ValidationError
+from ._references import DatasetRef
+from ._resources import clean_path, dataset_tree
+
+CHUNK = 1 << 20
+BATCH_BYTES = 16 * 1024 * 1024   # a tar of small blobs, either way
+BATCH_FILES = 1000
+LARGE_FILE = 16 * 1024 * 1024    # sent or fetched alone, streamed
+MISSING_QUERY = 10_000           # digests per "which are missing?" request
+THREADS = 2
+
+
+@dataclass(frozen=True)
+class LocalFile:
+    path: Path
+    digest: str
+    size: int
+
+
+@dataclass
+class PushReport:
+    dataset: str
+    version: int
+    files: int
+    bytes: int
+    uploaded_blobs: int
+    uploaded_bytes: int
+    skipped_blobs: int
+
+
+@dataclass
+class PullReport:
+    dataset: str
+    version: int
+    files: int
+    bytes: int
+    downloaded_blobs: int
+    downloaded_bytes: int
+    skipped_files: int
+
+
+def sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def human(size: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if size < 1000 or unit == "GB":
+            return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"
+        size /= 1000
+    return f"{size:.1f} GB"
+
+
+def _batches(items: list[LocalFile]) -> list[list[LocalFile]]:
+    """Small files grouped into tars of at most BATCH_BYTES / BATCH_FILES each."""
+    out: list[list[LocalFile]] = []
+    current: list[LocalFile] = []
+    size = 0
+    for item in items:
+        if current and (size + item.size > BATCH_BYTES or len(current) >= BATCH_FILES):
+            out.append(current)
+            current, size = [], 0
+        current.append(item)
+        size += item.size
+    return out + ([current] if current else [])
+
+
+def _tar(items: list[LocalFile]) -> bytes:
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w", format=tarfile.PAX_FORMAT) as archive:
+        for item in items:
+            info = tarfile.TarInfo(item.digest)
+            info.size = item.size
+            with open(item.path, "rb") as f:
+                archive.addfile(info, f)
+    return buffer.getvalue()
+
+
+def _reader_chunks(source: IO[bytes]) -> Iterator[bytes]:
+    while chunk := source.read(CHUNK):
+        yield chunk
+
+
+def _file_chunks(path: Path) -> Iterator[bytes]:
+    with open(path, "rb") as f:
+        yield from _reader_chunks(f)
+
+
+def _target(root: Path, rel: str) -> Path:
+    """Where a dataset path lands under ``root``; a path that would leave it is refused."""
+    clean = clean_path(rel, "dataset path")
+    if not clean or clean != rel:
+        raise ValidationError(f"the server sent a dataset path {rel!r} that is not clean")
+    return root / clean
+
+
+def _write_verified(chunks: Iterator[bytes], digest: str, dest: Path, where: str) -> int:
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=".brass-pull-")
+    hashed, size = hashlib.sha256(), 0
+    try:
+        with os.fdopen(fd, "wb") as out:
+            for chunk in chunks:
+                hashed.update(chunk)
+                out.write(chunk)
+                size += len(chunk)
+        if hashed.hexdigest() != digest:
+            raise InternalError(f"{where}: the content received does not match its hash "
+                                f"{digest[:12]}; nothing was written")
+        os.replace(tmp, dest)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return size
+
+
+def _run_all(tasks: list[Callable[[], int]], on_done: Callable[[int], None]) -> None:
+    """Run ``tasks`` on THREADS threads, calling ``on_done`` (in this thread) with each
+    result; the first error stops what has not started and is raised."""
+    pool = ThreadPoolExecutor(THREADS)
+    pending: set[Future[int]] = set()
+    queue = list(reversed(tasks))
+    try:
+        while queue or pending:
+            while queue and len(pending) < THREADS * 2:
+                pending.add(pool.submit(queue.pop()))
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                on_done(future.result())
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DatasetTransfer:
+    """Push and pull over one ``Client``."""
+
+    def __init__(self, client: Client, progress: bool = True) -> None:
+        self.client = client
+        self.progress = progress
+
+    def _bar(self, total: int, desc: str) -> Any:
+        from tqdm import tqdm
+
+        return tqdm(total=total, unit="B", unit_scale=True, desc=desc, file=sys.stderr,
+                    disable=not self.progress, leave=False)
+
+    # -- push
+    def hash_tree(self, directory: Path) -> dict[str, LocalFile]:
+        tree = dataset_tree(directory)
+        sizes = {rel: path.stat().st_size for rel, path in tree.items()}
+        out: dict[str, LocalFile] = {}
+        with self._bar(sum(sizes.values()), "hashing") as bar, \
+                ThreadPoolExecutor(THREADS) as pool:
+            for rel, digest in zip(tree, pool.map(sha256_file, tree.values())):
+                out[rel] = LocalFile(tree[rel], digest, sizes[rel])
+                bar.update(sizes[rel])
+        return out
+
+    def missing(self, ref: DatasetRef, digests: list[str]) -> list[str]:
+        out: list[str] = []
+        for start in range(0, len(digests), MISSING_QUERY):
+            answer = self.client._send(
+                "POST", f"/v1/datasets/{ref.namespace}/{ref.name}/blobs/missing",
+                json={"blobs": digests[start:start + MISSING_QUERY]}).json()
+            out += answer["missing"]
+        return out
+
+    def push(self, directory: Path, name: str, message: str = "",
+             public: bool | None = None,
+             on_batch: Callable[[int], None] | None = None) -> PushReport:
+        """Make ``name`` (ns/name) hold exactly the files under ``directory``, as a new
+        version; ``on_batch`` is called with the bytes of each upload as it lands."""
+        ref = DatasetRef.parse(name)
+        if ref.qualified_name != name:
+            raise ValidationError(f"push to {name!r}: name the dataset without a version "
+                                  "(a push always makes a new one)")
+        files = self.hash_tree(Path(directory))
+        unique = {f.digest: f for f in files.values()}
+        absent = [unique[d] for d in self.missing(ref, list(unique))]
+        small = [f for f in absent if f.size <= LARGE_FILE]
+        tasks: list[Callable[[], int]] = [partial(self._upload_batch, b)
+                                          for b in _batches(small)]
+        tasks += [partial(self._upload_one, f) for f in absent if f.size > LARGE_FILE]
+        with self._bar(sum(f.size for f in absent), "uploading") as bar:
+            def landed(size: int) -> None:
+                bar.update(size)
+                if on_batch is not None:
+                    on_batch(size)
+            _run_all(tasks, landed)
+        body: dict[str, Any] = {"files": {p: {"blob": f.digest, "size": f.size}
+                                          for p, f in files.items()}, "message": message}
+        if public is not None:
+            body["public"] = public
+        made = self.client._send("POST", f"/v1/datasets/{ref.namespace}/{ref.name}/versions",
+                                 json=body).json()
+        return PushReport(made["dataset"], made["version"], len(files),
+                          sum(f.size for f in files.values()), len(absent),
+                          sum(f.size for f in absent), len(unique) - len(absent))
+
+    def _upload_batch(self, batch: list[LocalFile]) -> int:
+        self.client._send("POST", "/v1/blobs", content=_tar(batch),
+                          headers={"content-type": "application/x-tar"})
+        return sum(f.size for f in batch)
+
+    def _upload_one(self, item: LocalFile) -> int:
+        self.client._send("PUT", f"/v1/blobs/{item.digest}", content=_file_chunks(item.path),
+                          headers={"content-type": "application/octet-stream"})
+        return item.size
+
+    # -- pull
+    def pull(self, name: str, directory: Path) -> PullReport:
+        """Make ``directory`` hold the files of ``name`` (ns/name[@version]); files already
+        there with the right content are kept, others are fetched and checked."""
+        ref = DatasetRef.parse(name)
+        manifest = self.client.get_json(
+            f"/v1/datasets/{ref.namespace}/{ref.name}/{ref.selector}")
+        root = Path(directory)
+        root.mkdir(parents=True, exist_ok=True)
+        base = f"/v1/datasets/{ref.namespace}/{ref.name}/{manifest['version']}"
+        files: dict[str, dict[str, Any]] = manifest["files"]
+        wanted: dict[str, list[Path]] = {}
+        sizes: dict[str, int] = {}
+        for rel, entry in files.items():
+            target = _target(root, rel)
+            if not (target.is_file() and target.stat().st_size == entry["size"]
+                    and sha256_file(target) == entry["blob"]):
+                wanted.setdefault(entry["blob"], []).append(target)
+                sizes[entry["blob"]] = entry["size"]
+        needed = [LocalFile(paths[0], d, sizes[d]) for d, paths in wanted.items()]
+        tasks: list[Callable[[], int]] = [
+            partial(self._fetch_batch, base, b)
+            for b in _batches([f for f in needed if f.size <= LARGE_FILE])]
+        tasks += [partial(self._fetch_one, base, root, f) for f in needed if f.size > LARGE_FILE]
+        with self._bar(sum(sizes.values()), "downloading") as bar:
+            _run_all(tasks, bar.update)
+        for paths in wanted.values():
+            for extra in paths[1:]:  # identical files: fetched once, copied here
+                extra.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(paths[0], extra)
+        skipped = len(files) - sum(len(p) for p in wanted.values())
+        return PullReport(manifest["dataset"], manifest["version"], len(files),
+                          sum(e["size"] for e in files.values()), len(needed),
+                          sum(sizes.values()), skipped)
+
+    def _fetch_batch(self, base: str, batch: list[LocalFile]) -> int:
+        response = self.client._send("POST", f"{base}/blobs",
+                                     json={"blobs": [f.digest for f in batch]})
+        targets = {f.digest: f.path for f in batch}
+        with tarfile.open(fileobj=io.BytesIO(response.content), mode="r:") as archive:
+            for member in archive:
+                source = archive.extractfile(member)
+                if member.name not in targets or source is None:
+                    raise InternalError(f"pull: the server sent {member.name!r}, which was "
+                                        "not asked for")
+                _write_verified(_reader_chunks(source), member.name, targets.pop(member.name),
+                                f"blob {member.name}")
+        if targets:
+            raise InternalError(f"pull: the server left out {len(targets)} blob(s)")
+        return sum(f.size for f in batch)
+
+    def _fetch_one(self, base: str, root: Path, item: LocalFile) -> int:
+        rel = item.path.relative_to(root).as_posix()
+        with self.client.http.stream("GET", f"{base}/files/{rel}") as response:
+            if response.status_code >= 400:
+                response.read()
+                raise _error_of(response)
+            return _write_verified(response.iter_bytes(CHUNK), item.digest, item.path,
+                                   f"file {rel!r}")
+
+
+# -- the command line
+def _client(args: argparse.Namespace) -> Client:
+    return Client(args.url, timeout_s=3600)
+
+
+def cmd_push(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        report = DatasetTransfer(client, not args.quiet).push(
+            Path(args.directory), args.dataset, args.message,
+            False if args.private else None)
+        if args.tag:
+            _tag(client, f"{report.dataset}@{report.version}", args.tag, force=True)
+    print(f"{report.dataset}@{report.version}: {report.files} files, {human(report.bytes)}; "
+          f"uploaded {report.uploaded_blobs} blobs ({human(report.uploaded_bytes)}), "
+          f"{report.skipped_blobs} already stored")
+    return 0
+
+
+def cmd_pull(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        report = DatasetTransfer(client, not args.quiet).pull(args.dataset,
+                                                              Path(args.directory))
+    print(f"{report.dataset}@{report.version} -> {args.directory}: {report.files} files, "
+          f"{human(report.bytes)}; downloaded {report.downloaded_blobs} blobs "
+          f"({human(report.downloaded_bytes)}), {report.skipped_files} files already there")
+    return 0
+
+
+def cmd_ls(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        if not args.dataset:
+            for entry in client.get_json("/v1/datasets")["datasets"]:
+                tags = ", ".join(f"{t}@{v}" for t, v in sorted(entry["tags"].items()))
+                visibility = "public" if entry["public"] else "private"
+                print(f"{entry['dataset']:40s} @{entry['head']:<6d} {visibility:8s} {tags}")
+            return 0
+        ref = DatasetRef.parse(args.dataset)
+        found = client.get_json(f"/v1/datasets/{ref.namespace}/{ref.name}/{ref.selector}")
+    prefix = clean_path(args.path or "")
+    shown = {p: e for p, e in found["files"].items()
+             if not prefix or p == prefix or p.startswith(prefix + "/")}
+    if prefix and not shown:
+        raise SystemExit(f"{found['dataset']}@{found['version']} has nothing under {prefix!r}")
+    print(f"{found['dataset']}@{found['version']}: {len(shown)} files, "
+          f"{human(sum(e['size'] for e in shown.values()))}")
+    for path, entry in sorted(shown.items()):
+        print(f"  {entry['size']:>12d}  {path}")
+    return 0
+
+
+def cmd_versions(args: argparse.Namespace) -> int:
+    ref = DatasetRef.parse(args.dataset)
+    with _client(args) as client:
+        info = client.get_json(f"/v1/datasets/{ref.namespace}/{ref.name}?limit={args.limit}")
+    tags: dict[int, list[str]] = {}
+    for tag, version in info["tags"].items():
+        tags.setdefault(version, []).append(tag)
+    print(f"{info['dataset']} ({'public' if info['public'] else 'private'}), head "
+          f"@{info['head']}")
+    for v in info["versions"]:
+        when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(v["created"]))
+        named = f" [{', '.join(sorted(tags[v['version']]))}]" if v["version"] in tags else ""
+        print(f"  @{v['version']:<6d} {when}  {v['files']:>7d} files {human(v['size']):>9s}  "
+              f"{v['author'] or '-'}{named}  {v['message']}")
+    return 0
+
+
+def cmd_diff(args: argparse.Namespace) -> int:
+    old = DatasetRef.parse(args.old)
+    new_text = args.new or "latest"
+    new = (DatasetRef.parse(new_text) if "/" in new_text else
+           DatasetRef.parse(f"{old.qualified_name}@{new_text}"))
+    if new.qualified_name != old.qualified_name:
+        raise SystemExit(f"diff compares versions of one dataset; got {old.qualified_name} "
+                         f"and {new.qualified_name}")
+    with _client(args) as client:
+        diff = client.get_json(f"/v1/datasets/{old.namespace}/{old.name}/{old.selector}/diff/"
+                               f"{new.selector}")
+    print(f"{diff['from']} -> {diff['to']}: {len(diff['added'])} added, "
+          f"{len(diff['removed'])} removed, {len(diff['changed'])} changed")
+    for path, size in sorted(diff["added"].items()):
+        print(f"  + {path} ({human(size)})")
+    for path, size in sorted(diff["removed"].items()):
+        print(f"  - {path} ({human(size)})")
+    for path, (before, after) in sorted(diff["changed"].items()):
+        print(f"  ~ {path} ({human(before)} -> {human(after)})")
+    return 0
+
+
+def _tag(client: Client, target: str, tag: str, force: bool) -> dict[str, Any]:
+    ref = DatasetRef.parse(target)
+    return dict(client.put_json(f"/v1/datasets/{ref.namespace}/{ref.name}/tags/{tag}",
+                                {"version": ref.selector, "force": force}))
+
+
+def cmd_tag(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        done = _tag(client, args.dataset, args.tag, args.force)
+    print(f"{done['dataset']}@{done['version']} is tagged {done['tag']!r}")
+    return 0
+
+
+def add_dataset_parser(sub: Any) -> None:
+    """``brass dataset ...`` on the ``brass`` command's subparsers."""
+    dataset = sub.add_parser("dataset", help="push, pull and inspect datasets")
+    verbs = dataset.add_subparsers(dest="verb", required=True)
+
+    push = verbs.add_parser("push", help="upload a folder as a new version (resumable)")
+    push.add_argument("directory")
+    push.add_argument("dataset", metavar="NS/NAME")
+    push.add_argument("--message", "-m", default="", help="what this version is")
+    push.add_argument("--tag", "-t", help="also tag the new version")
+    push.add_argument("--private", action="store_true",
+                      help="only the namespace's owners may read it (new datasets)")
+    push.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    push.set_defaults(func=cmd_push)
+
+    pull = verbs.add_parser("pull", help="download a version into a folder (resumable)")
+    pull.add_argument("dataset", metavar="NS/NAME[@VERSION]")
+    pull.add_argument("directory")
+    pull.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    pull.set_defaults(func=cmd_pull)
+
+    ls = verbs.add_parser("ls", help="list datasets, or the files of a version")
+    ls.add_argument("dataset", nargs="?", metavar="NS/NAME[@VERSION]")
+    ls.add_argument("path", nargs="?", help="only files under this folder")
+    ls.set_defaults(func=cmd_ls)
+
+    versions = verbs.add_parser("versions", help="a dataset's versions, newest first")
+    versions.add_argument("dataset", metavar="NS/NAME")
+    versions.add_argument("--limit", type=int, default=50)
+    versions.set_defaults(func=cmd_versions)
+
+    diff = verbs.add_parser("diff", help="what changed between two versions")
+    diff.add_argument("old", metavar="NS/NAME@VERSION")
+    diff.add_argument("new", nargs="?", metavar="[NS/NAME@]VERSION",
+                      help="default: latest")
+    diff.set_defaults(func=cmd_diff)
+
+    tag = verbs.add_parser("tag", help="name a version")
+    tag.add_argument("dataset", metavar="NS/NAME@VERSION")
+    tag.add_argument("tag")
+    tag.add_argument("--force", action="store_true", help="move an existing tag")
+    tag.set_defaults(func=cmd_tag)
+

@@ -1,0 +1,355 @@
+"""Datasets through a running platform: the ``brass dataset`` verbs over the push/pull
+protocol (resumable), browsing through the gateway, uploads that try to leave the dataset
+root, corrupt blobs, namespace ownership, read-only resources materialised once, and
+writable resources committed by concurrent workers."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import tarfile
+import threading
+from pathlib import Path
+
+import pytest
+from brass_test_services import Recorder, StartupCounter
+
+import brass
+from brass import Service, String, data_resource, input, output
+from brass._cli import main as brass_main
+from brass._dataset_cli import DatasetTransfer
+from brass_registry.dataset_access import add_owner_sync
+from brass_registry.datasets import FilesystemDatasetStore
+from brass_registry.identity import TokenStore
+
+# A YCB object folder (google_16k meshes, a texture) and a BigBIRD one (images, clouds,
+# masks, poses, calibration), as plain files: nothing about them is special-cased.
+YCB_BIGBIRD = {
+    "ycb/002_master_chef_can/google_16k/textured.obj": b"v 0 0 0\nv 0 1 0\nf 1 2 1\n",
+    "ycb/002_master_chef_can/google_16k/texture_map.png": b"\x89PNG\r\n\x1a\n" + bytes(200),
+    "ycb/002_master_chef_can/google_16k/nontextured.ply": b"ply\nformat ascii 1.0\nend_header\n",
+    "ycb/011_banana/google_16k/textured.obj": b"v 0 0 0\nv 0 1 0\nf 1 2 1\n",  # same as can
+    "bigbird/advil_liqui_gels/NP1_0.jpg": b"\xff\xd8\xff" + bytes(range(256)) * 4,
+    "bigbird/advil_liqui_gels/clouds/NP1_0.pcd": b"# .PCD v0.7\nPOINTS 0\nDATA ascii\n",
+    "bigbird/advil_liqui_gels/masks/NP1_0_mask.pbm": b"P4\n1 1\n\x00",
+    "bigbird/advil_liqui_gels/poses/NP1_0_pose.h5": b"\x89HDF\r\n\x1a\n" + bytes(64),
+    "bigbird/advil_liqui_gels/calibration.h5": b"\x89HDF\r\n\x1a\ncalib",
+}
+
+
+@data_resource("models", type="binary")
+class ReadOnlyMisuse(Service):
+    """Tries to write to a read-only resource."""
+
+    version = "1.0.0"
+
+    @input(String, "path")
+    @output(String, "done")
+    def write(self, path: str) -> str:
+        with self.data_resources["models"].open(path, "w") as f:
+            f.write("must not land")
+        return "wrote"
+
+
+def make_tree(root: Path, files: dict[str, bytes]) -> Path:
+    for rel, data in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_bytes(data)
+    root.mkdir(parents=True, exist_ok=True)
+    return root
+
+
+@pytest.fixture()
+def cli(platform, capsys, monkeypatch):
+    """Run ``brass ...`` in this process as the platform's admin; (exit code, stdout)."""
+    monkeypatch.setenv("BRASS_TOKEN", platform.token)
+
+    def run(*args: str) -> tuple[int, str]:
+        capsys.readouterr()
+        code = brass_main(["--url", platform.url, *args])
+        captured = capsys.readouterr()
+        return code, captured.out + captured.err
+    return run
+
+
+@pytest.fixture()
+def token(platform):
+    """A token for a new non-admin identity with the given scopes."""
+    def make(name: str, scopes: tuple[str, ...] = ("call", "dataset-read", "dataset-write")
+             ) -> str:
+        return TokenStore(platform.redis()).create_sync(name, set(scopes))
+    return make
+
+
+def store(platform) -> FilesystemDatasetStore:
+    return FilesystemDatasetStore(platform.home / "datasets")
+
+
+def transfer(platform, token: str | None = None) -> DatasetTransfer:
+    return DatasetTransfer(brass.Client(platform.url, token=token or platform.token,
+                                        timeout_s=120), progress=False)
+
+
+def test_push_pull_ls_versions_diff_and_tag_a_ycb_bigbird_tree(platform, cli, tmp_path):
+    source = make_tree(tmp_path / "objects", YCB_BIGBIRD)
+    code, out = cli("dataset", "push", str(source), "lab/objects", "-m", "first", "-q")
+    assert code == 0, out
+    assert f"lab/objects@1: {len(YCB_BIGBIRD)} files" in out and "uploaded 8 blobs" in out
+    code, out = cli("dataset", "ls", "lab/objects", "bigbird/advil_liqui_gels/masks")
+    assert "bigbird/advil_liqui_gels/masks/NP1_0_mask.pbm" in out and "textured.obj" not in out
+    (source / "ycb/011_banana/google_16k/textured.obj").write_bytes(b"v 1 1 1\n")
+    (source / "bigbird/advil_liqui_gels/calibration.h5").unlink()
+    code, out = cli("dataset", "push", str(source), "lab/objects", "-m", "second", "-q",
+                    "--tag", "golden")
+    assert code == 0 and "lab/objects@2" in out
+    assert "uploaded 1 blobs" in out and "7 already stored" in out  # only the new content
+    code, out = cli("dataset", "versions", "lab/objects")
+    assert out.index("@2") < out.index("@1") and "[golden]" in out and "second" in out
+    code, out = cli("dataset", "diff", "lab/objects@1", "golden")
+    assert "0 added, 1 removed, 1 changed" in out
+    assert "- bigbird/advil_liqui_gels/calibration.h5" in out
+    assert "~ ycb/011_banana/google_16k/textured.obj" in out
+    code, out = cli("dataset", "tag", "lab/objects@1", "original")
+    assert code == 0 and "lab/objects@1 is tagged 'original'" in out
+    code, out = cli("dataset", "tag", "lab/objects@2", "original")
+    assert code == 1 and "already names version 1; move it with --force" in out
+    code, out = cli("dataset", "pull", "lab/objects@original", str(tmp_path / "copy"), "-q")
+    assert code == 0 and "downloaded 8 blobs" in out
+    for rel, data in YCB_BIGBIRD.items():
+        assert (tmp_path / "copy" / rel).read_bytes() == data
+    code, out = cli("dataset", "pull", "lab/objects@original", str(tmp_path / "copy"), "-q")
+    assert f"{len(YCB_BIGBIRD)} files already there" in out and "downloaded 0 blobs" in out
+    code, out = cli("dataset", "ls")
+    assert "lab/objects" in out and "golden@2" in out
+
+
+def test_an_interrupted_push_resumes_with_what_is_missing(platform, tmp_path, monkeypatch):
+    monkeypatch.setattr("brass._dataset_cli.BATCH_FILES", 40)
+    files = {f"scan_{i:04d}.bin": hashlib.sha256(str(i).encode()).digest() * 64
+             for i in range(600)}
+    source = make_tree(tmp_path / "scans", files)
+    client = transfer(platform)
+
+    class Interrupted(Exception):
+        pass
+
+    def interrupt(_: int) -> None:
+        raise Interrupted  # as if the user pressed ^C after the first batch landed
+
+    with pytest.raises(Interrupted):
+        client.push(source, "lab/scans", on_batch=interrupt)
+    with pytest.raises(brass.NotFound, match="lab/scans does not exist"):
+        client.client.get_json("/v1/datasets/lab/scans/latest")  # no version yet
+    digests = sorted({hashlib.sha256(d).hexdigest() for d in files.values()})
+    left = client.missing(brass.DatasetRef.parse("lab/scans"), digests)
+    assert 0 < len(left) < len(digests)  # some batches landed before the interruption
+    report = client.push(source, "lab/scans")
+    assert (report.version, report.files) == (1, 600)
+    assert (report.uploaded_blobs, report.skipped_blobs) == (len(left), 600 - len(left))
+    assert client.missing(brass.DatasetRef.parse("lab/scans"), digests) == []
+
+
+def test_datasets_are_browsable_through_the_gateway(platform, tmp_path):
+    transfer(platform).push(make_tree(tmp_path / "objects", YCB_BIGBIRD), "lab/browse")
+    base = "/v1/datasets/lab/browse"
+    with platform.http() as http:
+        mesh = http.get(f"{base}/latest/files/ycb/002_master_chef_can/google_16k/textured.obj")
+        assert mesh.status_code == 200 and mesh.content == YCB_BIGBIRD[
+            "ycb/002_master_chef_can/google_16k/textured.obj"]
+        assert mesh.headers["x-brass-dataset"] == "lab/browse@1"
+        top = http.get(f"{base}/1/files").json()
+        assert top["entries"] == [{"name": "bigbird", "type": "folder"},
+                                  {"name": "ycb", "type": "folder"}]
+        folder = http.get(f"{base}/1/files/bigbird/advil_liqui_gels").json()
+        assert [e["name"] for e in folder["entries"]] == [
+            "NP1_0.jpg", "calibration.h5", "clouds", "masks", "poses"]
+        assert http.get(f"{base}").json()["versions"][0]["files"] == len(YCB_BIGBIRD)
+        missing = http.get(f"{base}/1/files/ycb/003_cracker_box")
+        assert missing.status_code == 404
+        assert "no file or folder 'ycb/003_cracker_box'" in missing.json()["error"]["message"]
+        assert "002_master_chef_can" in missing.json()["error"]["message"]
+        for path, named in ((f"{base}/9", "no version 9"),
+                            (f"{base}/nightly", "no tag 'nightly'"),
+                            ("/v1/datasets/lab/nothing/latest", "lab/nothing does not exist")):
+            answer = http.get(path)
+            assert answer.status_code == 404 and named in answer.json()["error"]["message"]
+
+
+def test_uploads_that_leave_the_dataset_root_are_refused(platform, tmp_path, cli):
+    blob = hashlib.sha256(b"x").hexdigest()
+    with platform.http() as http:
+        assert http.put(f"/v1/blobs/{blob}", content=b"x").status_code == 200
+        for path, why in (("../escape", "leaves the dataset root"),
+                          ("/etc/passwd", "is absolute"), ("a/../../b", "leaves")):
+            answer = http.post("/v1/datasets/lab/escape/versions",
+                               json={"files": {path: {"blob": blob, "size": 1}}})
+            assert answer.status_code == 422 and why in answer.json()["error"]["message"]
+        buffer = io.BytesIO()
+        with tarfile.open(fileobj=buffer, mode="w") as archive:
+            info = tarfile.TarInfo("../../evil.txt")
+            info.size = 1
+            archive.addfile(info, io.BytesIO(b"x"))
+        answer = http.put("/v1/datasets/lab/escape", content=buffer.getvalue())
+        assert answer.status_code == 422 and "leaves the dataset root" in answer.text
+    source = make_tree(tmp_path / "tree", {"ok.txt": b"ok"})
+    (tmp_path / "secret").write_text("private key")
+    (source / "innocent").symlink_to(tmp_path / "secret")
+    code, out = cli("dataset", "push", str(source), "lab/escape", "-q")
+    assert code == 1 and "is a symlink that leaves" in out
+    assert "lab/escape" not in store(platform).list_datasets()
+
+
+def test_blobs_are_checked_against_their_names(platform):
+    wrong = hashlib.sha256(b"what was meant").hexdigest()
+    with platform.http() as http:
+        answer = http.put(f"/v1/blobs/{wrong}", content=b"what was sent")
+        assert answer.status_code == 422 and "nothing was stored" in answer.text
+        answer = http.post("/v1/datasets/lab/unstored/versions",
+                           json={"files": {"a.txt": {"blob": wrong, "size": 14}}})
+        assert answer.status_code == 422 and "upload them first" in answer.text
+        assert answer.json()["error"]["details"]["missing"] == [wrong]
+
+
+def test_a_corrupt_blob_is_reported_and_never_served(platform, tmp_path):
+    secret = b"the original content " * 10
+    transfer(platform).push(make_tree(tmp_path / "c", {"data.bin": secret}), "lab/corrupt")
+    blob = store(platform).blob_path(hashlib.sha256(secret).hexdigest())
+    os.chmod(blob, 0o644)
+    blob.write_bytes(b"flipped bits " * 10)
+    with platform.http() as http:
+        answer = http.get("/v1/datasets/lab/corrupt/latest/files/data.bin")
+        assert answer.status_code == 500 and "is corrupt" in answer.json()["error"]["message"]
+        assert b"flipped" not in answer.content
+    with pytest.raises(brass.InternalError, match="corrupt"):
+        transfer(platform).pull("lab/corrupt", tmp_path / "pulled")
+    assert not (tmp_path / "pulled" / "data.bin").exists()
+
+
+def test_only_owners_push_others_read_public_datasets(platform, tmp_path, token):
+    alice, bob = token("alice"), token("bob")
+    reader = token("reader", ("call", "dataset-read"))
+    source = make_tree(tmp_path / "t", {"readme.txt": b"hello"})
+    transfer(platform, alice).push(source, "alicelab/shared")  # claims the namespace
+    with pytest.raises(brass.Forbidden, match="namespace 'alicelab' belongs to its owners"):
+        transfer(platform, bob).push(source, "alicelab/shared")
+    with pytest.raises(brass.Forbidden, match="reader may not dataset-write"):
+        transfer(platform, reader).push(source, "readerlab/mine")
+    transfer(platform, bob).pull("alicelab/shared", tmp_path / "bob")  # public: readable
+    assert (tmp_path / "bob" / "readme.txt").read_bytes() == b"hello"
+    transfer(platform, alice).push(source, "alicelab/private", public=False)
+    with pytest.raises(brass.Forbidden, match="bob may not dataset-read alicelab/private"):
+        transfer(platform, bob).pull("alicelab/private", tmp_path / "nope")
+    with brass.Client(platform.url, token=bob) as client:
+        listed = [d["dataset"] for d in client.get_json("/v1/datasets")["datasets"]]
+        assert "alicelab/shared" in listed and "alicelab/private" not in listed
+        with pytest.raises(brass.Forbidden):
+            client.put_json("/v1/namespaces/alicelab/owners/bob", {})
+    with brass.Client(platform.url, token=alice) as client:
+        owners = client.put_json("/v1/namespaces/alicelab/owners/bob", {})["owners"]
+    assert owners == ["alice", "bob"]
+    assert transfer(platform, bob).push(source, "alicelab/shared").version == 2
+    add_owner_sync(platform.redis(), "readerlab", "reader")  # owning is not enough ...
+    with pytest.raises(brass.Forbidden, match="may not dataset-write"):  # ... without scope
+        transfer(platform, reader).push(source, "readerlab/mine")
+    with brass.Client(platform.url, token="brs_not-a-token") as client, \
+            pytest.raises(brass.Unauthorized):
+        client.get_json("/v1/datasets")
+
+
+def _cache_tree(platform, dataset: str, version: int) -> Path:
+    ns, name = dataset.split("/")
+    return platform.home / "cache" / "datasets" / "trees" / ns / name / str(version)
+
+
+def test_read_only_resources_are_materialised_once_and_pinned(platform, tmp_path):
+    files = {"objects/mug.txt": b"mug", "objects/bowl.txt": b"bowl"}
+    transfer(platform).push(make_tree(tmp_path / "v1", files), "lab/kitchen")
+    platform.load(StartupCounter, "test/materialised")
+    service = platform.connect("brass://test/materialised",
+                               data_mapping={"models": "lab/kitchen@1"})
+    assert service.read("objects/mug.txt") == "mug"
+    marker = _cache_tree(platform, "lab/kitchen", 1) / ".brass-complete"
+    built = marker.stat().st_mtime_ns
+    mug = marker.parent / "files" / "objects" / "mug.txt"
+    assert mug.stat().st_ino == store(platform).blob_path(
+        hashlib.sha256(b"mug").hexdigest()).stat().st_ino  # a hard link, not a copy
+    transfer(platform).push(make_tree(tmp_path / "v2", {"objects/cup.txt": b"cup"}),
+                            "lab/kitchen")
+    for _ in range(3):  # pinned: the new version does not leak in, and nothing is rebuilt
+        result = service.describe.call()
+        assert result.values()[1] == ["bowl.txt", "mug.txt"]
+        assert result.meta["datasets"] == {"models": 1}
+    assert marker.stat().st_mtime_ns == built
+    latest = platform.connect("brass://test/materialised", data_mapping={"models": "lab/kitchen"})
+    assert latest.describe.call().meta["datasets"] == {"models": 2}
+
+
+def test_writing_to_a_read_only_resource_fails_and_commits_nothing(platform, tmp_path):
+    transfer(platform).push(make_tree(tmp_path / "m", {"a.txt": b"a"}), "lab/readonly")
+    platform.load(ReadOnlyMisuse, "test/read_only_misuse")
+    service = platform.connect("brass://test/read_only_misuse",
+                               data_mapping={"models": "lab/readonly"})
+    with pytest.raises(brass.Forbidden, match="'models' .*is read-only; declare it with"):
+        service.write("a.txt")
+    assert store(platform).versions("lab/readonly") == [1]
+
+
+def test_a_mapping_naming_an_undeclared_resource_is_422(platform):
+    platform.load(StartupCounter, "test/undeclared")
+    with platform.http() as http:
+        answer = http.post("/v1/services/test/undeclared/latest/describe",
+                           json={"inputs": {}, "data_mapping": {"modles": "lab/kitchen"}})
+    assert answer.status_code == 422
+    assert "resource(s) ['modles'] that test/undeclared does not declare" in answer.text
+
+
+def _records(platform, dataset: str) -> list[str]:
+    found = store(platform).resolve(brass.DatasetRef.parse(dataset))
+    return store(platform).blob_path(found.files["records.txt"].blob).read_text().splitlines()
+
+
+def test_concurrent_writers_through_workers_lose_nothing(platform, tmp_path):
+    transfer(platform).push(make_tree(tmp_path / "log", {"README": b"log"}), "lab/shared_log")
+    platform.load(Recorder, "test/recorders", replicas=3)
+    errors: list[BaseException] = []
+
+    def robot(n: int) -> None:
+        service = platform.connect("brass://test/recorders",
+                                   data_mapping={"log": "lab/shared_log"})
+        try:
+            for i in range(15):
+                service.append(f"robot {n} record {i}", 0.02, "")
+        except BaseException as exc:  # reported below, in the test's thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=robot, args=(n,)) for n in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=240)
+    assert not errors and not any(t.is_alive() for t in threads)
+    records = _records(platform, "lab/shared_log")
+    assert sorted(records) == sorted(f"robot {n} record {i}" for n in range(4)
+                                     for i in range(15))
+    assert store(platform).versions("lab/shared_log") == list(range(1, 62))
+
+
+def test_conflicting_whole_file_writes_are_409_and_commit_nothing(platform, tmp_path):
+    transfer(platform).push(make_tree(tmp_path / "s", {"summary.txt": b"v1"}), "lab/summary")
+    platform.load(Recorder, "test/overwriter")
+    stale = platform.connect("brass://test/overwriter", data_mapping={"log": "lab/summary@1"})
+    assert stale.overwrite("first") == 5  # based on @1, commits @2
+    with pytest.raises(brass.Conflict, match="'summary.txt' was changed by another writer"):
+        stale.overwrite("second")  # also based on @1: @2 changed the file since
+    assert store(platform).versions("lab/summary") == [1, 2]
+    summary = store(platform).resolve(brass.DatasetRef.parse("lab/summary")).files
+    assert store(platform).blob_path(summary["summary.txt"].blob).read_text() == "first"
+
+
+def test_dataset_help_lists_every_verb(capsys):
+    with pytest.raises(SystemExit) as done:
+        brass_main(["dataset", "--help"])
+    out = capsys.readouterr().out
+    assert done.value.code == 0
+    assert all(verb in out for verb in ("push", "pull", "ls", "versions", "diff", "tag"))
