@@ -113,3 +113,27 @@ def test_metrics_show_queue_depth(platform):
     assert seen["brass_queue_depth"] >= 1
     for job in jobs:
         job.wait(timeout_s=60)
+
+
+def test_several_gateway_processes_share_the_port(tmp_path):
+    from brass_test_services import Echo
+
+    from conftest import start_platform, stop_platform, wait_for
+
+    running = start_platform(tmp_path, args=("--no-bundled", "--gateways", "2"))
+    try:
+        running.load(Echo, "test/shared_port")
+        seen: set[str] = set()
+
+        def both_answered() -> bool:
+            with httpx.Client(base_url=running.url, headers={
+                    "authorization": f"Bearer {running.token}"}) as fresh:  # a new connection
+                response = fresh.post("/v1/services/test/shared_port/latest/echo",
+                                      json={"inputs": {"value": 1}})
+            assert response.status_code == 200, response.text
+            seen.add(response.headers["x-brass-gateway"])
+            return len(seen) == 2
+
+        wait_for(both_answered, 60, interval_s=0.01, what="both gateway processes to answer")
+    finally:
+        stop_platform(running)

@@ -8,6 +8,7 @@ traceback staying in the log.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import secrets
 import time
@@ -39,7 +40,8 @@ from .state import GatewayState, make_payload_store
 
 log = logging.getLogger("brass.gateway")
 CALL_PATH = "/v1/services/{ns}/{name}/{version}/{method}"
-STALE_WORKER_MS = 60_000  # heartbeats older than this are forgotten
+STALE_WORKER_MS = 60_000
+PAYLOAD_SWEEP_S = 60.0  # heartbeats older than this are forgotten
 API_DESCRIPTION = """Brass serves robotics algorithms as versioned services.
 
 Call a method with `POST /v1/services/{namespace}/{name}/{version}/{method}` and a body
@@ -57,9 +59,11 @@ def create_app(settings: GatewaySettings, extra_routers: tuple[Any, ...] = ()) -
         state = await _start(settings)
         holder["state"] = state
         app.state.brass = state
+        sweeper = asyncio.create_task(_sweep_payloads(state))
         try:
             yield
         finally:
+            sweeper.cancel()
             await state.broker.stop()
             await state.catalog.stop()
             await state.redis.aclose()
@@ -86,6 +90,20 @@ async def _start(settings: GatewaySettings) -> GatewayState:
                          datasets=FilesystemDatasetStore(settings.home / "datasets"),
                          metrics=GatewayMetrics(lambda: _queue_depths(broker)))
     return state
+
+
+async def _sweep_payloads(state: GatewayState) -> None:
+    """Remove payload files that nobody collected: their caller gave up or a worker died
+    holding them."""
+    sweep = getattr(state.payloads, "sweep", None)
+    while sweep is not None:
+        await asyncio.sleep(PAYLOAD_SWEEP_S)
+        try:
+            removed = await asyncio.to_thread(sweep)
+            if removed:
+                log.info("removed %d abandoned payload(s)", removed)
+        except OSError:
+            log.warning("sweeping payloads failed", exc_info=True)
 
 
 def _queue_depths(broker: Broker) -> dict[str, tuple[int, int, int]]:

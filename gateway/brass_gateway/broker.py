@@ -160,6 +160,9 @@ class Broker:
                 for entry_id, flat in entries:
                     last = entry_id
                     self._deliver(dict(zip(flat[::2], flat[1::2])))
+            # Let the woken calls write their responses before the next read wakes Redis,
+            # which on a busy host could take the CPU first.
+            await asyncio.sleep(0)
 
     def _deliver(self, fields: dict[bytes, bytes]) -> None:
         rid = fields[b"id"].decode()

@@ -245,7 +245,8 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
     else:
         fields[_keys.F_BODY] = forward
     del forward
-    headers = {"x-request-id": rid, "x-brass-version": manifest.version}
+    headers = {"x-request-id": rid, "x-brass-version": manifest.version,
+               "x-brass-gateway": state.settings.gateway_id}
     if mode == "job":
         return await _submit_job(state, service, spec.name, rid, fields, identity, headers,
                                  answer)
@@ -264,7 +265,8 @@ async def _run_pipeline(state: GatewayState, manifest: ServiceManifest, rid: str
     spec = PipelineSpec.model_validate(manifest.runtime.pipeline)
     run = PipelineRun(state, spec, rid, identity, inputs, time.time() + timeout_s, mapping)
     tree = await run.run()
-    headers = {"x-request-id": rid, "x-brass-version": manifest.version}
+    headers = {"x-request-id": rid, "x-brass-version": manifest.version,
+               "x-brass-gateway": state.settings.gateway_id}
     return Response(encode(tree, answer), media_type=answer.value, headers=headers)
 
 

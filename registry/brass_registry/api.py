@@ -8,8 +8,9 @@ from typing import Any
 from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
+from brass import _keys
 from brass._exceptions import BadRequest, ValidationError
-from brass._manifest import ServiceManifest
+from brass._manifest import RuntimeKind, ServiceManifest
 from brass._pipeline import PipelineSpec, pipeline_manifest
 from brass._references import ServiceRef
 
@@ -48,8 +49,7 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
                                   f"{manifest.version}, not {ref}")
         created = await ServiceCatalog(gateway(request).redis).load(manifest)
         gateway(request).catalog.invalidate(manifest.qualified_name)
-        if controller is not None:
-            controller.set_desired(manifest, body.replicas)
+        await _set_desired(gateway(request).redis, controller, manifest, body.replicas)
         return {"service": str(manifest.ref), "created": created, "replicas": body.replicas}
 
     # PUT, not POST: POST on this path is a call of a method named 'replicas'.
@@ -60,9 +60,9 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
         ref = ServiceRef.parse(f"{ns}/{name}@{version}")
         await identity(request, Action.LOAD, ref.qualified_name)
         manifest = await gateway(request).catalog.resolve(ref)
-        if controller is None:
-            raise BadRequest("this registry runs no replicas (no runtime is configured)")
-        controller.set_desired(manifest, body.replicas)
+        if manifest.runtime.kind is RuntimeKind.PIPELINE:
+            raise BadRequest(f"{manifest.qualified_name} is a pipeline: it has no replicas")
+        await _set_desired(gateway(request).redis, controller, manifest, body.replicas)
         return {"service": str(manifest.ref), "replicas": body.replicas}
 
     @router.put("/v1/pipelines/{ns}/{name}/{version}",
@@ -87,6 +87,18 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
     @router.get("/v1/replicas", summary="Desired replicas per service version")
     async def replicas(request: Request) -> dict[str, Any]:
         await identity(request, Action.CALL, "replicas")
-        return {"desired": controller.desired() if controller else {}}
+        raw = await gateway(request).redis.hgetall(_keys.DESIRED_REPLICAS)
+        return {"desired": {k.decode(): int(v) for k, v in raw.items()}}
 
     return router
+
+
+async def _set_desired(redis: Any, controller: ReplicaController | None,
+                       manifest: ServiceManifest, count: int) -> None:
+    """Record the replica count in Redis, where the controller of the platform reads it;
+    when that controller runs in this process, it starts the replicas now."""
+    if controller is not None:
+        controller.set_desired(manifest, count)
+    else:
+        await redis.hset(_keys.DESIRED_REPLICAS, f"{manifest.qualified_name}@"
+                         f"{manifest.version}", count)

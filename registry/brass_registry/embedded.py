@@ -9,9 +9,11 @@ import asyncio
 import contextlib
 import logging
 import os
+import shutil
 import signal
 import socket
 import stat
+import subprocess
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,12 +25,10 @@ from brass._config import BrassHome
 from brass._manifest import RuntimeKind, ServiceManifest
 from brass._payloads import default_payload_dir
 
-from .api import registry_router
 from .bundled import bundled_manifests
 from .catalog import ServiceCatalog
 from .controller import ReplicaController
-from .dataset_api import dataset_router
-from .datasets import open_dataset_store
+from .gateways import stop_gateways
 from .identity import Action, TokenStore
 from .runtimes import ProcessRuntime
 
@@ -44,6 +44,7 @@ class EmbeddedOptions:
     replicas: int = 1
     visibility_timeout_s: float = 10.0
     allow_anonymous: bool = False
+    gateways: int = 1  # gateway processes sharing the listening socket
 
 
 class EmbeddedPlatform:
@@ -52,6 +53,7 @@ class EmbeddedPlatform:
         self.options = options
         self.redis_server: Any = None
         self.controller: ReplicaController | None = None
+        self.gateways: list[subprocess.Popen[bytes]] = []
 
     def _start_redis(self) -> str:
         if self.options.redis_url:
@@ -72,11 +74,9 @@ class EmbeddedPlatform:
         os.chmod(self.home.token_file, stat.S_IRUSR | stat.S_IWUSR)
 
     def run(self) -> None:
-        import uvicorn
-
-        from brass_gateway.app import create_app
-        from brass_gateway.front import create_asgi
         from brass_gateway.settings import GatewaySettings
+
+        from .gateways import platform_app, spawn_gateways, uvicorn_config
 
         root = self.home.root
         root.mkdir(parents=True, exist_ok=True, mode=0o700)
@@ -88,14 +88,11 @@ class EmbeddedPlatform:
         payload_dir = default_payload_dir(root)
         runtime = ProcessRuntime(root, redis_url, payload_dir, self.options.visibility_timeout_s)
         self.controller = ReplicaController(sync, {RuntimeKind.PROCESS: runtime})
-        store = open_dataset_store(self.home.datasets)
         settings = GatewaySettings.from_env(
             redis_url=redis_url, home=root, payload_dir=payload_dir,
             allow_anonymous=self.options.allow_anonymous or GatewaySettings.from_env(
                 redis_url=redis_url).allow_anonymous)
-        app = create_asgi(create_app(settings,
-                                     extra_routers=(registry_router(self.controller),
-                                                    dataset_router(store))))
+        app = platform_app(settings, self.controller)
         if self.options.bundled:
             self._load(redis_url, bundled_manifests())
         self.controller.start()
@@ -103,10 +100,9 @@ class EmbeddedPlatform:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         sock.bind((self.options.host, self.options.port))
         url = f"http://{self.options.host}:{sock.getsockname()[1]}"
-        config = uvicorn.Config(app, loop="uvloop", http="httptools", log_level="warning",
-                                access_log=False, proxy_headers=False,
-                                timeout_graceful_shutdown=5)
-        server = _Server(config)
+        server = _Server(uvicorn_config(app))
+        sock.listen(2048)
+        self.gateways = spawn_gateways(self.options.gateways - 1, sock, settings)
         try:
             self.home.pid_file.write_text(str(os.getpid()))
             self.home.url_file.write_text(url + "\n")
@@ -140,11 +136,14 @@ class EmbeddedPlatform:
             self.controller.set_desired(manifest, self.options.replicas)
 
     def shutdown(self) -> None:
+        stop_gateways(self.gateways)
+        self.gateways = []
         if self.controller is not None:
             self.controller.shutdown()
             self.controller = None
         for path in (self.home.url_file, self.home.pid_file):
             path.unlink(missing_ok=True)
+        shutil.rmtree(default_payload_dir(self.home.root), ignore_errors=True)
         if self.redis_server is not None:
             self.redis_server.shutdown()
             self.redis_server = None

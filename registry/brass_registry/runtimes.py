@@ -35,7 +35,7 @@ class Runtime(Protocol):
     def stop(self, replica: Replica, timeout_s: float = 10.0) -> None: ...
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Linux: the replica gets SIGTERM if the process that started it dies, even by
     SIGKILL, so no worker outlives its platform."""
     if sys.platform.startswith("linux"):
@@ -74,7 +74,7 @@ class ProcessRuntime:
         with open(log_path, "ab") as log_file:
             process = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT,
                                        env=env, start_new_session=True,
-                                       preexec_fn=_die_with_parent)
+                                       preexec_fn=die_with_parent)
         return Replica(service, replica_id, process, log_path)
 
     def stop(self, replica: Replica, timeout_s: float = 10.0) -> None:

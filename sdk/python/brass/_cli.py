@@ -61,7 +61,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                          "brass-registry); run 'make install'") from None
     run(EmbeddedOptions(host=args.host, port=args.port, redis_url=args.redis_url,
                         bundled=not args.no_bundled, replicas=args.replicas,
-                        allow_anonymous=args.allow_anonymous))
+                        allow_anonymous=args.allow_anonymous, gateways=args.gateways))
     return 0
 
 
@@ -179,6 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--no-bundled", action="store_true", help="do not load bundled services")
     up.add_argument("--allow-anonymous", action="store_true",
                     help="let requests without a token call services")
+    up.add_argument("--gateways", type=int, default=1,
+                    help="gateway processes sharing the port (one tops out at one core)")
     up.set_defaults(func=cmd_up)
 
     down = sub.add_parser("down", help="stop the embedded platform")
