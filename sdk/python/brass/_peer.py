@@ -49,7 +49,10 @@ class PeerCaller:
         self.redis = redis
         self.reply_stream = _keys.replies(f"peer-{worker_id}")
         self.payloads = payloads
-        self.last_id = "$"
+        # Our own stream, read from the start: a reply that lands before we start waiting
+        # must not be missed (reading from "$" would).
+        self.redis.delete(self.reply_stream)
+        self.last_id = "0-0"
 
     def resolve(self, ref: ServiceRef) -> ServiceManifest:
         raw = self.redis.hgetall(_keys.versions(ref.qualified_name))
