@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 PACKAGES := -e sdk/python[worker,ros] -e registry[s3] -e gateway -e services/pointcloud_filter \
-            -e services/grasp_outcomes
+            -e services/grasp_outcomes -e datasets[models,sim,browser]
 STAMP := $(VENV)/.installed
 
 .PHONY: install run test test-all lint bench clean

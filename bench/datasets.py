@@ -6,7 +6,7 @@ log-normally spread sizes, every file's content distinct), in a temporary direct
 starts an embedded Brass platform (``brass up --no-bundled``) whose ``BRASS_HOME`` is in the
 same directory, so that every copy below goes to the same disk. It then measures:
 
-* ``cp -r`` of the tree (the baseline, run twice; the mean is used) against
+* ``cp -r`` of the tree (the baseline, run three times; the median is used) against
   ``brass dataset push`` of it (hash, upload in tar batches, store each blob once, create
   the version) and ``brass dataset pull`` of the version into a new folder (download,
   check every file's hash); both are run through the CLI, as users run them. A second push
@@ -96,7 +96,8 @@ class Sizes:
     files: int
     total: int
     calls: int        # warm attach calls of each kind
-    appends: int      # per writer
+    commits: int      # per writer process, straight to the store
+    appends: int      # per caller, through the platform
 
 
 def make_tree(root: Path, sizes: Sizes) -> int:
@@ -116,6 +117,9 @@ def make_tree(root: Path, sizes: Sizes) -> int:
 
 
 def timed(cmd: list[str], env: dict[str, str]) -> float:
+    """Seconds ``cmd`` takes, starting with no dirty pages waiting for the disk (so that no
+    measurement pays for the writes of the one before)."""
+    os.sync()
     started = time.perf_counter()
     done = subprocess.run(cmd, env=env, capture_output=True, text=True)
     elapsed = time.perf_counter() - started
@@ -166,18 +170,21 @@ def load(url: str, token: str, cls: type, name: str, replicas: int) -> None:
 
 def transfer_rows(tmp: Path, tree: Path, size: int, env: dict[str, str]) -> dict[str, float]:
     cli = [sys.executable, "-m", "brass._cli", "dataset"]
-    out = {"cp1": timed(["cp", "-r", str(tree), str(tmp / "cp-1")], env)}
-    out["push"] = timed([*cli, "push", str(tree), DATASET, "-q"], env)
+    copies = [timed(["cp", "-r", str(tree), str(tmp / "cp-1")], env)]
+    out = {"push": timed([*cli, "push", str(tree), DATASET, "-q"], env)}
     out["repush"] = timed([*cli, "push", str(tree), DATASET, "-q"], env)
-    out["cp2"] = timed(["cp", "-r", str(tree), str(tmp / "cp-2")], env)
+    copies.append(timed(["cp", "-r", str(tree), str(tmp / "cp-2")], env))
     out["pull"] = timed([*cli, "pull", f"{DATASET}@1", str(tmp / "pulled"), "-q"], env)
+    copies.append(timed(["cp", "-r", str(tree), str(tmp / "cp-3")], env))
+    out["cp"] = statistics.median(copies)
+    out["cp_min"], out["cp_max"] = min(copies), max(copies)
     pulled = sorted(p.relative_to(tmp / "pulled") for p in (tmp / "pulled").rglob("*")
                     if p.is_file())
     original = sorted(p.relative_to(tree) for p in tree.rglob("*") if p.is_file())
     if pulled != original or (tmp / "pulled" / original[-1]).read_bytes() != (
             tree / original[-1]).read_bytes():
         raise RuntimeError("the pulled tree differs from the pushed one")
-    for copy in ("cp-1", "cp-2", "pulled"):
+    for copy in ("cp-1", "cp-2", "cp-3", "pulled"):
         shutil.rmtree(tmp / copy)
     out["bytes"] = size
     return out
@@ -205,7 +212,8 @@ def attach_rows(url: str, token: str, sizes: Sizes) -> dict[str, float]:
             "plain_ms": statistics.median(without)}
 
 
-def _store_writer(root: str, writer: int, records: int, ready: Any, start: Any) -> None:
+def _store_writer(root: str, writer: int, records: int, ready: Any, start: Any,
+                  done: Any) -> None:
     from brass_registry.datasets import FilesystemDatasetStore
 
     store = FilesystemDatasetStore(root)
@@ -218,9 +226,11 @@ def _store_writer(root: str, writer: int, records: int, ready: Any, start: Any) 
         source.write_text(f"writer {writer} record {record:06d} {'x' * 12}\n")
         store.commit("bench/log", store.head("bench/log"),
                      [Change(ChangeKind.APPEND, "log.txt", source)])
+    done.release()
 
 
-def _file_writer(path: str, writer: int, records: int, ready: Any, start: Any) -> None:
+def _file_writer(path: str, writer: int, records: int, ready: Any, start: Any,
+                 done: Any) -> None:
     ready.release()
     start.wait()
     for record in range(records):
@@ -228,14 +238,15 @@ def _file_writer(path: str, writer: int, records: int, ready: Any, start: Any) -
             fcntl.flock(f, fcntl.LOCK_EX)
             f.write(f"writer {writer} record {record:06d} {'x' * 12}\n")
             fcntl.flock(f, fcntl.LOCK_UN)
+    done.release()
 
 
 def _processes(target: Any, arg: str, records: int) -> float:
     """Appends per second of 8 processes running ``target``, timed from when all 8 have
-    started up (imports are not counted) to when the last one is done."""
+    started up to when the last one is done (start-up and exit are not counted)."""
     context = multiprocessing.get_context("spawn")
-    ready, start = context.Semaphore(0), context.Event()
-    procs = [context.Process(target=target, args=(arg, w, records, ready, start))
+    ready, start, done = context.Semaphore(0), context.Event(), context.Semaphore(0)
+    procs = [context.Process(target=target, args=(arg, w, records, ready, start, done))
              for w in range(8)]
     for proc in procs:
         proc.start()
@@ -244,9 +255,12 @@ def _processes(target: Any, arg: str, records: int) -> float:
             raise RuntimeError(f"a writer process of {target.__name__} did not start")
     started = time.perf_counter()
     start.set()
+    for _ in procs:
+        if not done.acquire(timeout=600):
+            raise RuntimeError(f"a writer process of {target.__name__} did not finish")
+    elapsed = time.perf_counter() - started
     for proc in procs:
         proc.join()
-    elapsed = time.perf_counter() - started
     if any(p.exitcode for p in procs):
         raise RuntimeError(f"a writer process of {target.__name__} failed")
     return 8 * records / elapsed
@@ -261,13 +275,13 @@ def commit_rows(tmp: Path, url: str, token: str, env: dict[str, str],
     (tmp / "log-seed").mkdir()
     (tmp / "log-seed" / "log.txt").write_text("")
     store.push_directory(tmp / "log-seed", "bench/log")
-    out = {"store": _processes(_store_writer, str(root), sizes.appends)}
+    out = {"store": _processes(_store_writer, str(root), sizes.commits)}
     lines = store.blob_path(store.resolve(brass.DatasetRef.parse("bench/log")).files[
         "log.txt"].blob).read_text().count("\n")
-    if lines != 8 * sizes.appends:
-        raise RuntimeError(f"lost appends: {lines} of {8 * sizes.appends}")
+    if lines != 8 * sizes.commits:
+        raise RuntimeError(f"lost appends: {lines} of {8 * sizes.commits}")
     out["rebased"] = sum(v.rebased for v in store.history("bench/log", 10 ** 6))
-    out["file"] = _processes(_file_writer, str(tmp / "plain.log"), sizes.appends)
+    out["file"] = _processes(_file_writer, str(tmp / "plain.log"), sizes.commits)
     timed([sys.executable, "-m", "brass._cli", "dataset", "push", str(tmp / "log-seed"),
            "bench/calls", "-q"], env)
     load(url, token, AppendProbe, "append", 8)
@@ -307,7 +321,7 @@ def _callers(services: list[Any], calls: int) -> float:
 
 def table(t: dict[str, float], a: dict[str, float], c: dict[str, float], sizes: Sizes) -> str:
     gb = t["bytes"] / 1e9
-    cp = (t["cp1"] + t["cp2"]) / 2
+    cp = t["cp"]
     tree = f"{gb:.2f} GB, {sizes.files:,} files"
 
     def mbps(seconds: float) -> str:
@@ -320,7 +334,8 @@ def table(t: dict[str, float], a: dict[str, float], c: dict[str, float], sizes: 
     rows = [
         "| measure | baseline | Brass | ratio | target | result |",
         "|---|---|---|---|---|---|",
-        f"| push {tree} | cp -r: {mbps(cp)} | {mbps(t['push'])} | {cp / t['push']:.2f}× | "
+        f"| push {tree} | cp -r: {mbps(cp)}, runs {t['cp_min']:.2f}–{t['cp_max']:.2f} s | "
+        f"{mbps(t['push'])} | {cp / t['push']:.2f}× | "
         f"≥ 0.5× cp | {verdict(cp / t['push'] >= 0.5)} |",
         f"| push again, unchanged (every blob already stored) | | {t['repush']:.2f} s | | | |",
         f"| pull {tree} | cp -r: {mbps(cp)} | {mbps(t['pull'])} | {cp / t['pull']:.2f}× | "
@@ -360,9 +375,11 @@ def environment(load_avg: str, sizes: Sizes, tmp: Path) -> str:
             f"- code: commit {git('rev-parse', '--short', 'HEAD') or '?'}, "
             f"{len(git('status', '--porcelain', '--', '.', ':!bench').splitlines())} files "
             "changed outside bench/ and not committed\n"
-            f"- runs: cp -r twice (mean), push and pull once each through the CLI (page cache "
-            f"warm for all); {sizes.calls} warm calls each with and without mapping; "
-            f"{sizes.appends} appends per writer")
+            f"- runs: cp -r three times (before the push, between push and pull, after the "
+            f"pull; the median is the baseline), push and pull once each through the CLI; "
+            f"page cache warm for all reads, `sync` before each timed step; "
+            f"{sizes.calls} warm calls each with and without mapping; "
+            f"{sizes.commits} commits per writer process, {sizes.appends} calls per caller")
 
 
 def main() -> int:
@@ -374,8 +391,8 @@ def main() -> int:
                         help="where the temporary directory goes (default: the system's)")
     args = parser.parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run the clean-up on SIGTERM too
-    sizes = (Sizes(1_000, 100_000_000, 30, 10) if args.quick
-             else Sizes(10_000, 1_000_000_000, 100, 40))
+    sizes = (Sizes(1_000, 100_000_000, 30, 25, 10) if args.quick
+             else Sizes(10_000, 1_000_000_000, 100, 100, 40))
     load_avg = " ".join(f"{x:.2f}" for x in os.getloadavg())
     with ExitStack() as stack:
         tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(

@@ -353,3 +353,17 @@ def test_dataset_help_lists_every_verb(capsys):
     out = capsys.readouterr().out
     assert done.value.code == 0
     assert all(verb in out for verb in ("push", "pull", "ls", "versions", "diff", "tag"))
+
+
+def test_large_files_stream_one_by_one_both_ways(platform, tmp_path):
+    """Files over 16 MB go as single streamed blobs (PUT /v1/blobs/{sha256}, GET .../files),
+    whatever characters their names hold."""
+    big = hashlib.sha256(b"seed").digest() * (17 * 1024 * 1024 // 32 + 1)
+    name = "scans/scan #1 (raw)?.bin"
+    source = make_tree(tmp_path / "big", {name: big, "small.txt": b"small"})
+    report = transfer(platform).push(source, "lab/large")
+    assert (report.uploaded_blobs, report.uploaded_bytes) == (2, len(big) + 5)
+    pulled = transfer(platform).pull("lab/large", tmp_path / "copy")
+    assert pulled.downloaded_blobs == 2
+    assert (tmp_path / "copy" / name).read_bytes() == big
+    assert not list((tmp_path / "copy" / "scans").glob(".*"))  # no temporary file left

@@ -9,12 +9,14 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
-from brass_grasp_outcomes.service import GraspOutcomes
 
 import brass
 from brass._dataset_cli import DatasetTransfer
+from brass._worker import load_service_class
+from brass_registry.bundled import BUNDLED as BUNDLED_SERVICES
 from conftest import wait_for
 
+BUNDLED = "brass/grasp_outcomes@1.0.0"
 # Hidden success probabilities per (object, region) and a gripper orientation per region
 # (x, y, z, w) whose approach axis comes from that face.
 HIDDEN = {("mug", "top"): 0.9, ("mug", "side+x"): 0.35, ("mug", "bottom"): 0.05,
@@ -48,7 +50,7 @@ def error_of(statistics: dict[str, Any]) -> float:
 
 
 def test_grasp_outcomes_is_bundled(platform):
-    wait_for(lambda: platform.live_workers("brass/grasp_outcomes@1.0.0"), 60,
+    wait_for(lambda: platform.live_workers(BUNDLED), 60,
              what="the bundled grasp outcomes worker")
     manifest = platform.client().manifest(brass.ServiceRef.parse("brass/grasp_outcomes"))
     assert [r.name for r in manifest.data_resources if r.writable] == ["outcomes"]
@@ -56,7 +58,7 @@ def test_grasp_outcomes_is_bundled(platform):
 
 def test_estimates_improve_as_simulated_robots_report(platform, tmp_path):
     dataset = new_dataset(platform, tmp_path, "robots/grasp_learning")
-    wait_for(lambda: platform.live_workers("brass/grasp_outcomes@1.0.0"), 60,
+    wait_for(lambda: platform.live_workers(BUNDLED), 60,
              what="the bundled grasp outcomes worker")
     rngs = {f"robot-{n}": np.random.default_rng(n) for n in range(3)}
     robots = {name: platform.connect("brass://brass/grasp_outcomes",
@@ -83,7 +85,9 @@ def test_estimates_improve_as_simulated_robots_report(platform, tmp_path):
 
 def test_a_second_replica_answers_from_the_first_ones_reports(platform, tmp_path):
     dataset = new_dataset(platform, tmp_path, "robots/grasp_shared")
-    platform.load(GraspOutcomes, "test/grasp_shared", replicas=2)
+    # the bundled class, under a test name with two replicas of its own
+    entry = next(b.entry for b in BUNDLED_SERVICES if b.reference == "brass/grasp_outcomes")
+    platform.load(load_service_class(entry), "test/grasp_shared", replicas=2)
     robot = platform.connect("brass://test/grasp_shared", data_mapping={"outcomes": dataset})
     top = brass.Pose([0, 0, 0.05], ORIENTATION["top"])
     reporters: list[str] = []

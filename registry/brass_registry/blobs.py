@@ -14,9 +14,11 @@ never served).
 from __future__ import annotations
 
 import hashlib
+import itertools
 import os
 import re
 import tempfile
+import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +27,8 @@ from typing import BinaryIO, Protocol
 from brass._exceptions import InternalError, NotFound, ValidationError
 
 CHUNK = 1 << 20
+Data = bytes | bytearray | memoryview
+_names = itertools.count()
 _DIGEST_RE = re.compile(r"^[0-9a-f]{64}$")
 BLOB_STORE_ENV = "BRASS_BLOB_STORE"        # unset or "file": filesystem; "s3://bucket/prefix"
 S3_ENDPOINT_ENV = "BRASS_S3_ENDPOINT_URL"  # e.g. a MinIO, Ceph or moto server
@@ -63,7 +67,7 @@ def missing_blob(digest: str, where: str) -> NotFound:
 class BlobWriter(Protocol):
     """An upload in progress: bytes are hashed as they arrive."""
 
-    def write(self, data: bytes) -> None: ...
+    def write(self, data: Data) -> None: ...
 
     def commit(self, digest: str | None = None) -> Blob:
         """Store the bytes as ``digest``; ValidationError (nothing stored) if they hash to
@@ -112,7 +116,7 @@ def put_bytes(store: BlobStore, data: bytes) -> Blob:
     return writer.commit(hashlib.sha256(data).hexdigest())
 
 
-def put_chunks(store: BlobStore, digest: str, chunks: Iterable[bytes]) -> Blob:
+def put_chunks(store: BlobStore, digest: str, chunks: Iterable[Data]) -> Blob:
     writer = store.writer()
     try:
         for chunk in chunks:
@@ -141,23 +145,25 @@ def copy_hashing(source: Readable, target: BinaryIO) -> tuple[str, int]:
 class _FileWriter:
     def __init__(self, store: FilesystemBlobStore) -> None:
         self.store = store
-        fd, name = tempfile.mkstemp(dir=store.tmp, prefix="upload-")
-        self.path = Path(name)
-        self.file = os.fdopen(fd, "wb")
+        self.path = store.tmp / f"upload-{os.getpid()}-{threading.get_ident()}-{next(_names)}"
+        # Created read-only (this descriptor may still write): no chmod before adopting.
+        self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o444)
         self.hash = hashlib.sha256()
         self.size = 0
 
-    def write(self, data: bytes) -> None:
+    def write(self, data: Data) -> None:
         self.hash.update(data)
-        self.file.write(data)
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self.fd, view):]
         self.size += len(data)
 
     def commit(self, digest: str | None = None) -> Blob:
-        self.file.close()
+        os.close(self.fd)
         actual = self.hash.hexdigest()
         digest = actual if digest is None else digest
         if actual != check_digest(digest):
-            self.abort()
+            self.path.unlink(missing_ok=True)
             raise ValidationError(f"blob {digest[:12]}: the content sent hashes to "
                                   f"{actual[:12]} (corrupted in transit, or sent under the "
                                   "wrong name); nothing was stored")
@@ -165,7 +171,7 @@ class _FileWriter:
         return Blob(digest, self.size)
 
     def abort(self) -> None:
-        self.file.close()
+        os.close(self.fd)
         self.path.unlink(missing_ok=True)
 
 
@@ -174,8 +180,17 @@ class FilesystemBlobStore:
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = Path(root)
-        self.tmp = self.root / ".tmp"
-        self.tmp.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.root / ".tmp"
+        self._tmp_made = False
+
+    @property
+    def tmp(self) -> Path:
+        """Where uploads are written before they are verified (made on first use, so that
+        a process that only reads, such as a gateway, leaves no folders behind)."""
+        if not self._tmp_made:
+            self._tmp.mkdir(parents=True, exist_ok=True)
+            self._tmp_made = True
+        return self._tmp
 
     def describe(self) -> str:
         return f"filesystem {self.root}"
@@ -185,24 +200,24 @@ class FilesystemBlobStore:
         return self.root / digest[:2] / digest
 
     def sizes(self, digests: Iterable[str]) -> dict[str, int]:
-        out = {}
+        root, out = str(self.root), {}
         for digest in digests:
-            try:
-                out[digest] = self.path(digest).stat().st_size
+            try:  # os.stat on a string: this runs for every file of every push
+                out[digest] = os.stat(f"{root}/{digest[:2]}/{check_digest(digest)}").st_size
             except FileNotFoundError:
                 continue
         return out
 
     def adopt(self, tmp: Path, digest: str) -> None:
-        """Move a complete, verified file into place as ``digest`` (or drop it if a blob of
-        that content is there already)."""
+        """Move a complete, verified, read-only file into place as ``digest``. If that content is
+        stored already, the same bytes replace it: no check first, which saves a ``stat``
+        per blob on every upload."""
         target = self.path(digest)
-        if target.exists():
-            tmp.unlink()
-            return
-        os.chmod(tmp, 0o444)
-        target.parent.mkdir(exist_ok=True)
-        os.replace(tmp, target)
+        try:
+            os.replace(tmp, target)
+        except FileNotFoundError:  # the first blob of its shard
+            target.parent.mkdir(exist_ok=True)
+            os.replace(tmp, target)
 
     def put_file(self, path: Path) -> Blob:
         """Store a file's content (read once: hashed while it is copied)."""
@@ -210,6 +225,7 @@ class FilesystemBlobStore:
         try:
             with os.fdopen(fd, "wb") as out, open(path, "rb") as source:
                 digest, size = copy_hashing(source, out)
+            os.chmod(name, 0o444)
             self.adopt(Path(name), digest)
         except BaseException:
             Path(name).unlink(missing_ok=True)
@@ -234,7 +250,11 @@ class FilesystemBlobStore:
             raise corrupt(digest, where)
 
     def read(self, digest: str, where: str) -> bytes:
-        data = self._existing(digest, where).read_bytes()
+        try:
+            with open(self.path(digest), "rb") as f:
+                data = f.read()
+        except FileNotFoundError:
+            raise missing_blob(digest, where) from None
         if hashlib.sha256(data).hexdigest() != digest:
             raise corrupt(digest, where)
         return data

@@ -25,7 +25,8 @@ import mimetypes
 import os
 import tarfile
 import tempfile
-from collections.abc import Iterator
+from collections import OrderedDict
+from collections.abc import Iterable
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
@@ -39,7 +40,7 @@ from brass._exceptions import BadRequest, NotFound, PayloadTooLarge, ValidationE
 from brass._references import DatasetRef
 from brass._resources import clean_path
 
-from .blobs import CHUNK, BlobStore, check_digest, missing, put_chunks
+from .blobs import BlobStore, Data, check_digest, missing, put_chunks
 from .dataset_access import DatasetAccess, NamespaceOwners
 from .datasets import DatasetVersion, FileEntry, FilesystemDatasetStore, diff_versions
 from .identity import Action, Identity, authorize
@@ -103,6 +104,7 @@ def _listing(version: DatasetVersion, folder: str) -> list[dict[str, Any]] | Non
 
 
 async def _spool(request: Request, limit: int) -> IO[bytes]:
+    """The request body in a temporary file (in memory up to SPOOL_BYTES)."""
     body: IO[bytes] = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)  # noqa: SIM115
     size = 0
     async for chunk in request.stream():
@@ -115,44 +117,49 @@ async def _spool(request: Request, limit: int) -> IO[bytes]:
     return body
 
 
-def _store_tar(blobs: BlobStore, body: IO[bytes]) -> dict[str, int]:
-    """Store each member of a tar of blobs named by their SHA-256."""
-    stored = skipped = size = 0
+async def _body(request: Request, limit: int) -> bytes:
+    """The request body in memory (batches of blobs are bounded by ``limit``)."""
+    chunks, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise PayloadTooLarge(f"upload over {limit} bytes: send it in parts")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _store_tar(blobs: BlobStore, body: bytes) -> dict[str, int]:
+    """Store each member of a tar of blobs named by their SHA-256, each checked against its
+    name. Member data is sliced out of the body, not copied."""
+    view, stored, size = memoryview(body), 0, 0
     try:
-        archive = tarfile.open(fileobj=body, mode="r:")  # noqa: SIM115
+        archive = tarfile.open(fileobj=io.BytesIO(body), mode="r:")  # noqa: SIM115
     except tarfile.TarError as exc:
         raise BadRequest(f"blob upload: not a tar archive ({exc})") from None
-    with archive, body:
+    with archive:
         for member in archive:
             if not member.isfile():
                 raise ValidationError(f"blob upload: member {member.name!r} is not a file")
             digest = check_digest(member.name)
-            if digest in blobs.sizes([digest]):
-                skipped += 1
-                continue
-            source = archive.extractfile(member)
-            assert source is not None
-            put_chunks(blobs, digest, _chunks(source))
+            put_chunks(blobs, digest, [view[member.offset_data:member.offset_data
+                                            + member.size]])
             stored += 1
             size += member.size
-    return {"stored": stored, "skipped": skipped, "bytes": size}
+    return {"stored": stored, "bytes": size}
 
 
-def _chunks(source: IO[bytes]) -> Iterator[bytes]:
-    while chunk := source.read(CHUNK):
-        yield chunk
+def _tar(members: Iterable[tuple[str, Data]]) -> bytes:
+    """A tar of ``(name, content)`` members, built in one piece."""
+    parts: list[Data] = []
+    for name, data in members:
+        info = tarfile.TarInfo(name)
+        info.size, info.mode = len(data), 0o444
+        parts += [info.tobuf(tarfile.USTAR_FORMAT), data, bytes(-len(data) % tarfile.BLOCKSIZE)]
+    return b"".join([*parts, bytes(2 * tarfile.BLOCKSIZE)])
 
 
-def _tar_of(blobs: BlobStore, digests: list[str], where: str) -> bytes:
-    out = io.BytesIO()
-    with tarfile.open(fileobj=out, mode="w", format=tarfile.PAX_FORMAT) as archive:
-        for digest in digests:
-            data = blobs.read(digest, f"{where}: blob {digest[:12]}")
-            info = tarfile.TarInfo(digest)
-            info.size = len(data)
-            info.mode = 0o444
-            archive.addfile(info, io.BytesIO(data))
-    return out.getvalue()
+def _tar_of_blobs(blobs: BlobStore, digests: list[str], where: str) -> bytes:
+    return _tar((d, blobs.read(d, f"{where}: blob {d[:12]}")) for d in digests)
 
 
 def _untar(body: IO[bytes], target: Path) -> None:
@@ -186,6 +193,17 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
 
     def access(request: Request) -> DatasetAccess:
         return DatasetAccess(store, NamespaceOwners(gateway(request).redis))
+
+    sizes_of: OrderedDict[str, dict[str, int]] = OrderedDict()
+
+    def blob_sizes(version: DatasetVersion) -> dict[str, int]:
+        """Blob -> size of a version (a pull asks for every batch of it)."""
+        key = str(version)
+        if key not in sizes_of:
+            sizes_of[key] = {e.blob: e.size for e in version.files.values()}
+            while len(sizes_of) > 8:
+                sizes_of.popitem(last=False)
+        return sizes_of[key]
 
     async def readable(request: Request, ref: DatasetRef) -> DatasetVersion:
         await access(request).read(await who(request), str(ref))
@@ -260,7 +278,7 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
     @router.post("/v1/blobs", summary="Upload a tar of blobs named by SHA-256 (push, step 2)")
     async def put_blobs(request: Request) -> dict[str, Any]:
         authorize(await who(request), Action.DATASET_WRITE, "blobs")
-        body = await _spool(request, BATCH_LIMIT)
+        body = await _body(request, BATCH_LIMIT)
         return await run_in_threadpool(_store_tar, store.blobs, body)
 
     @router.post("/v1/datasets/{ns}/{name}/versions",
@@ -340,7 +358,7 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
     async def get_blobs(ns: str, name: str, version: str, body: BlobList,
                         request: Request) -> Response:
         found = await readable(request, _ref(ns, name, version))
-        sizes = {e.blob: e.size for e in found.files.values()}
+        sizes = blob_sizes(found)
         wanted = list(dict.fromkeys(body.blobs))
         foreign = [d for d in wanted if d not in sizes]
         if foreign:
@@ -349,7 +367,7 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
         if sum(sizes[d] for d in wanted) > BATCH_LIMIT:
             raise PayloadTooLarge(f"ask for at most {BATCH_LIMIT} bytes of blobs at once; "
                                   "fetch large files with GET .../files/{path}")
-        data = await run_in_threadpool(_tar_of, store.blobs, wanted, str(found))
+        data = await run_in_threadpool(_tar_of_blobs, store.blobs, wanted, str(found))
         return Response(data, media_type="application/x-tar",
                         headers={"x-brass-dataset": str(found)})
 

@@ -24,10 +24,12 @@ import redis as redis_sync
 from brass._config import BrassHome
 from brass._manifest import RuntimeKind, ServiceManifest
 from brass._payloads import default_payload_dir
+from brass_datasets.bundled import register_bundled_benchmarks
 
 from .bundled import bundled_manifests
 from .catalog import ServiceCatalog
 from .controller import ReplicaController
+from .datasets import open_dataset_store
 from .gateways import stop_gateways
 from .identity import Action, TokenStore
 from .runtimes import ProcessRuntime
@@ -95,6 +97,7 @@ class EmbeddedPlatform:
         app = platform_app(settings, self.controller)
         if self.options.bundled:
             self._load(redis_url, bundled_manifests())
+            register_bundled_benchmarks(open_dataset_store(root / "datasets"))
         self.controller.start()
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

@@ -16,6 +16,7 @@ import subprocess
 import sys
 from typing import Any
 
+from brass_datasets.leaderboard_api import leaderboard_router
 from brass_gateway.app import create_app
 from brass_gateway.front import create_asgi
 from brass_gateway.settings import GatewaySettings
@@ -31,7 +32,8 @@ def platform_app(settings: GatewaySettings, controller: ReplicaController | None
     """The ASGI app of one gateway process: data plane plus the registry's API."""
     store = open_dataset_store(settings.home / "datasets")
     return create_asgi(create_app(settings, extra_routers=(registry_router(controller),
-                                                           dataset_router(store))))
+                                                           dataset_router(store),
+                                                           leaderboard_router(store))))
 
 
 def uvicorn_config(app: Any, **kwargs: Any) -> Any:

@@ -23,6 +23,7 @@ from .blobs import (
     CHUNK,
     Blob,
     BlobWriter,
+    Data,
     check_digest,
     copy_hashing,
     corrupt,
@@ -55,7 +56,7 @@ class _S3Writer:
         self.hash = hashlib.sha256()
         self.size = 0
 
-    def write(self, data: bytes) -> None:
+    def write(self, data: Data) -> None:
         self.hash.update(data)
         self.file.write(data)
         self.size += len(data)

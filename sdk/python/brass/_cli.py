@@ -218,7 +218,19 @@ def build_parser() -> argparse.ArgumentParser:
     ros.add_argument("-h", "--help", dest="ros_help", action="store_true")
     ros.add_argument("ros_args", nargs=argparse.REMAINDER)
     ros.set_defaults(func=_ros_command)
+    for name in ("ycb", "bench"):  # brass_datasets/cli.py: the YCB set, benchmarks
+        delegated = sub.add_parser(name, help=f"'brass {name} --help' (brass-datasets)",
+                                   add_help=False)
+        delegated.add_argument("-h", "--help", dest="sub_help", action="store_true")
+        delegated.add_argument("sub_args", nargs=argparse.REMAINDER)
+        delegated.set_defaults(func=_datasets_command)
     return parser
+
+
+def _datasets_command(args: argparse.Namespace) -> int:
+    from brass_datasets.cli import main as datasets_main  # the brass-datasets package
+
+    return datasets_main([args.command, *["--help"] * args.sub_help, *args.sub_args], args.url)
 
 
 def _ros_command(args: argparse.Namespace) -> int:

@@ -1,11 +1,13 @@
 """``brass dataset``: push, pull, ls, versions, diff and tag, and the transfer client that
 push and pull use (the protocol is described in ``brass_registry/dataset_api.py``).
 
-Push hashes the tree, asks the gateway which blobs it lacks, uploads only those (small
-files in tar batches, large ones one by one, each stored on arrival), then creates the
-version from the manifest; so a push that was interrupted uploads only what is still
-missing when it is run again. Pull fetches the manifest and only the blobs whose files are
-not in the target folder yet, checking each against its hash. Progress bars go to stderr.
+Push goes through the tree in groups (a tar's worth of small files, or one large file): it
+hashes a group, asks the gateway which of its blobs the store lacks and uploads only those,
+two groups at a time so that hashing one overlaps with the server storing another; the
+version is created from the manifest last. Every blob is stored on arrival, so a push that
+was interrupted uploads only what is still missing when it is run again. Pull fetches the
+manifest and then only the blobs whose files are not in the target folder yet, checking
+each against its hash. Progress bars go to stderr.
 """
 
 from __future__ import annotations
@@ -17,14 +19,14 @@ import os
 import shutil
 import sys
 import tarfile
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import IO, Any
+from typing import Any, TypeVar
+from urllib.parse import quote
 
 from ._client import Client, _error_of
 from ._exceptions import InternalError, ValidationError
@@ -37,6 +39,7 @@ BATCH_FILES = 1000
 LARGE_FILE = 16 * 1024 * 1024    # sent or fetched alone, streamed
 MISSING_QUERY = 10_000           # digests per "which are missing?" request
 THREADS = 2
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,15 @@ class LocalFile:
     path: Path
     digest: str
     size: int
+
+
+@dataclass(frozen=True)
+class _Pushed:
+    """One group of a push: its files, hashed, and what of them had to be uploaded."""
+
+    files: list[LocalFile]
+    uploaded_blobs: int
+    uploaded_bytes: int
 
 
 @dataclass
@@ -85,11 +97,15 @@ def human(size: float) -> str:
 
 
 def _batches(items: list[LocalFile]) -> list[list[LocalFile]]:
-    """Small files grouped into tars of at most BATCH_BYTES / BATCH_FILES each."""
+    """Files grouped into tars of at most BATCH_BYTES / BATCH_FILES each (a large file
+    makes a group of its own)."""
     out: list[list[LocalFile]] = []
     current: list[LocalFile] = []
     size = 0
     for item in items:
+        if item.size > LARGE_FILE:
+            out.append([item])
+            continue
         if current and (size + item.size > BATCH_BYTES or len(current) >= BATCH_FILES):
             out.append(current)
             current, size = [], 0
@@ -98,25 +114,21 @@ def _batches(items: list[LocalFile]) -> list[list[LocalFile]]:
     return out + ([current] if current else [])
 
 
-def _tar(items: list[LocalFile]) -> bytes:
-    buffer = io.BytesIO()
-    with tarfile.open(fileobj=buffer, mode="w", format=tarfile.PAX_FORMAT) as archive:
-        for item in items:
-            info = tarfile.TarInfo(item.digest)
-            info.size = item.size
-            with open(item.path, "rb") as f:
-                archive.addfile(info, f)
-    return buffer.getvalue()
-
-
-def _reader_chunks(source: IO[bytes]) -> Iterator[bytes]:
-    while chunk := source.read(CHUNK):
-        yield chunk
+def _tar(members: list[tuple[str, bytes]]) -> bytes:
+    """A tar of ``(name, content)`` members, built in one piece."""
+    parts: list[bytes] = []
+    for name, data in members:
+        info = tarfile.TarInfo(name)
+        info.size = len(data)
+        parts += [info.tobuf(tarfile.USTAR_FORMAT), data,
+                  bytes(-len(data) % tarfile.BLOCKSIZE)]
+    return b"".join([*parts, bytes(2 * tarfile.BLOCKSIZE)])
 
 
 def _file_chunks(path: Path) -> Iterator[bytes]:
     with open(path, "rb") as f:
-        yield from _reader_chunks(f)
+        while chunk := f.read(CHUNK):
+            yield chunk
 
 
 def _target(root: Path, rel: str) -> Path:
@@ -127,31 +139,38 @@ def _target(root: Path, rel: str) -> Path:
     return root / clean
 
 
-def _write_verified(chunks: Iterator[bytes], digest: str, dest: Path, where: str) -> int:
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=".brass-pull-")
+def _write_verified(chunks: Iterator[bytes | memoryview], digest: str, dest: Path,
+                    where: str) -> int:
+    """Write ``dest`` (its folder exists) if the content hashes to ``digest``; the file
+    appears complete or not at all."""
+    tmp = dest.with_name(f".{dest.name}.{digest[:16]}.brass-pull")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     hashed, size = hashlib.sha256(), 0
     try:
-        with os.fdopen(fd, "wb") as out:
+        try:
             for chunk in chunks:
                 hashed.update(chunk)
-                out.write(chunk)
+                view = memoryview(chunk)
+                while view:
+                    view = view[os.write(fd, view):]
                 size += len(chunk)
+        finally:
+            os.close(fd)
         if hashed.hexdigest() != digest:
             raise InternalError(f"{where}: the content received does not match its hash "
                                 f"{digest[:12]}; nothing was written")
         os.replace(tmp, dest)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return size
 
 
-def _run_all(tasks: list[Callable[[], int]], on_done: Callable[[int], None]) -> None:
+def _run_all(tasks: list[Callable[[], T]], on_done: Callable[[T], None]) -> None:
     """Run ``tasks`` on THREADS threads, calling ``on_done`` (in this thread) with each
     result; the first error stops what has not started and is raised."""
     pool = ThreadPoolExecutor(THREADS)
-    pending: set[Future[int]] = set()
+    pending: set[Future[T]] = set()
     queue = list(reversed(tasks))
     try:
         while queue or pending:
@@ -178,18 +197,8 @@ class DatasetTransfer:
                     disable=not self.progress, leave=False)
 
     # -- push
-    def hash_tree(self, directory: Path) -> dict[str, LocalFile]:
-        tree = dataset_tree(directory)
-        sizes = {rel: path.stat().st_size for rel, path in tree.items()}
-        out: dict[str, LocalFile] = {}
-        with self._bar(sum(sizes.values()), "hashing") as bar, \
-                ThreadPoolExecutor(THREADS) as pool:
-            for rel, digest in zip(tree, pool.map(sha256_file, tree.values())):
-                out[rel] = LocalFile(tree[rel], digest, sizes[rel])
-                bar.update(sizes[rel])
-        return out
-
     def missing(self, ref: DatasetRef, digests: list[str]) -> list[str]:
+        """Which of ``digests`` the object store lacks."""
         out: list[str] = []
         for start in range(0, len(digests), MISSING_QUERY):
             answer = self.client._send(
@@ -202,43 +211,60 @@ class DatasetTransfer:
              public: bool | None = None,
              on_batch: Callable[[int], None] | None = None) -> PushReport:
         """Make ``name`` (ns/name) hold exactly the files under ``directory``, as a new
-        version; ``on_batch`` is called with the bytes of each upload as it lands."""
+        version; ``on_batch`` is called with the bytes of each group of files as it lands.
+
+        Files go in groups (a tar's worth of small files, or one large file), each hashed,
+        checked against the store and uploaded on a thread of its own, so that hashing the
+        next group overlaps with the server storing the last one."""
         ref = DatasetRef.parse(name)
         if ref.qualified_name != name:
             raise ValidationError(f"push to {name!r}: name the dataset without a version "
                                   "(a push always makes a new one)")
-        files = self.hash_tree(Path(directory))
-        unique = {f.digest: f for f in files.values()}
-        absent = [unique[d] for d in self.missing(ref, list(unique))]
-        small = [f for f in absent if f.size <= LARGE_FILE]
-        tasks: list[Callable[[], int]] = [partial(self._upload_batch, b)
-                                          for b in _batches(small)]
-        tasks += [partial(self._upload_one, f) for f in absent if f.size > LARGE_FILE]
-        with self._bar(sum(f.size for f in absent), "uploading") as bar:
-            def landed(size: int) -> None:
-                bar.update(size)
+        tree = dataset_tree(Path(directory))
+        items = [LocalFile(path, "", path.stat().st_size) for path in tree.values()]
+        by_path = {item.path: rel for rel, item in zip(tree, items)}
+        files: dict[str, LocalFile] = {}
+        report = PushReport(ref.qualified_name, 0, len(items), sum(i.size for i in items),
+                            0, 0, 0)
+        with self._bar(report.bytes, "pushing") as bar:
+            def landed(group: _Pushed) -> None:
+                files.update((by_path[f.path], f) for f in group.files)
+                report.uploaded_blobs += group.uploaded_blobs
+                report.uploaded_bytes += group.uploaded_bytes
+                bar.update(sum(f.size for f in group.files))
                 if on_batch is not None:
-                    on_batch(size)
-            _run_all(tasks, landed)
-        body: dict[str, Any] = {"files": {p: {"blob": f.digest, "size": f.size}
-                                          for p, f in files.items()}, "message": message}
+                    on_batch(group.uploaded_bytes)
+            _run_all([partial(self._push_group, ref, g) for g in _batches(items)], landed)
+        body: dict[str, Any] = {"files": {p: {"blob": files[p].digest, "size": files[p].size}
+                                          for p in tree}, "message": message}
         if public is not None:
             body["public"] = public
         made = self.client._send("POST", f"/v1/datasets/{ref.namespace}/{ref.name}/versions",
                                  json=body).json()
-        return PushReport(made["dataset"], made["version"], len(files),
-                          sum(f.size for f in files.values()), len(absent),
-                          sum(f.size for f in absent), len(unique) - len(absent))
+        report.version = made["version"]
+        report.skipped_blobs = max(0, len({f.digest for f in files.values()})
+                                   - report.uploaded_blobs)
+        return report
 
-    def _upload_batch(self, batch: list[LocalFile]) -> int:
-        self.client._send("POST", "/v1/blobs", content=_tar(batch),
-                          headers={"content-type": "application/x-tar"})
-        return sum(f.size for f in batch)
-
-    def _upload_one(self, item: LocalFile) -> int:
-        self.client._send("PUT", f"/v1/blobs/{item.digest}", content=_file_chunks(item.path),
-                          headers={"content-type": "application/octet-stream"})
-        return item.size
+    def _push_group(self, ref: DatasetRef, group: list[LocalFile]) -> _Pushed:
+        if len(group) == 1 and group[0].size > LARGE_FILE:  # streamed, never all in memory
+            large = LocalFile(group[0].path, sha256_file(group[0].path), group[0].size)
+            if not self.missing(ref, [large.digest]):
+                return _Pushed([large], 0, 0)
+            self.client._send("PUT", f"/v1/blobs/{large.digest}",
+                              content=_file_chunks(large.path),
+                              headers={"content-type": "application/octet-stream"})
+            return _Pushed([large], 1, large.size)
+        contents = {f.path: f.path.read_bytes() for f in group}  # read once: hash, then send
+        hashed = [LocalFile(f.path, hashlib.sha256(contents[f.path]).hexdigest(),
+                            len(contents[f.path])) for f in group]
+        unique = {f.digest: f for f in hashed}
+        absent = [unique[d] for d in self.missing(ref, list(unique))]
+        if absent:
+            self.client._send("POST", "/v1/blobs",
+                              content=_tar([(f.digest, contents[f.path]) for f in absent]),
+                              headers={"content-type": "application/x-tar"})
+        return _Pushed(hashed, len(absent), sum(f.size for f in absent))
 
     # -- pull
     def pull(self, name: str, directory: Path) -> PullReport:
@@ -259,16 +285,16 @@ class DatasetTransfer:
                     and sha256_file(target) == entry["blob"]):
                 wanted.setdefault(entry["blob"], []).append(target)
                 sizes[entry["blob"]] = entry["size"]
+        for folder in {p.parent for paths in wanted.values() for p in paths}:
+            folder.mkdir(parents=True, exist_ok=True)
         needed = [LocalFile(paths[0], d, sizes[d]) for d, paths in wanted.items()]
         tasks: list[Callable[[], int]] = [
-            partial(self._fetch_batch, base, b)
-            for b in _batches([f for f in needed if f.size <= LARGE_FILE])]
-        tasks += [partial(self._fetch_one, base, root, f) for f in needed if f.size > LARGE_FILE]
-        with self._bar(sum(sizes.values()), "downloading") as bar:
+            partial(self._fetch_one, base, root, b[0]) if b[0].size > LARGE_FILE
+            else partial(self._fetch_batch, base, b) for b in _batches(needed)]
+        with self._bar(sum(sizes.values()), "pulling") as bar:
             _run_all(tasks, bar.update)
         for paths in wanted.values():
             for extra in paths[1:]:  # identical files: fetched once, copied here
-                extra.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(paths[0], extra)
         skipped = len(files) - sum(len(p) for p in wanted.values())
         return PullReport(manifest["dataset"], manifest["version"], len(files),
@@ -279,13 +305,14 @@ class DatasetTransfer:
         response = self.client._send("POST", f"{base}/blobs",
                                      json={"blobs": [f.digest for f in batch]})
         targets = {f.digest: f.path for f in batch}
+        view = memoryview(response.content)
         with tarfile.open(fileobj=io.BytesIO(response.content), mode="r:") as archive:
             for member in archive:
-                source = archive.extractfile(member)
-                if member.name not in targets or source is None:
+                if member.name not in targets or not member.isfile():
                     raise InternalError(f"pull: the server sent {member.name!r}, which was "
                                         "not asked for")
-                _write_verified(_reader_chunks(source), member.name, targets.pop(member.name),
+                data = view[member.offset_data:member.offset_data + member.size]
+                _write_verified(iter([data]), member.name, targets.pop(member.name),
                                 f"blob {member.name}")
         if targets:
             raise InternalError(f"pull: the server left out {len(targets)} blob(s)")
@@ -293,7 +320,7 @@ class DatasetTransfer:
 
     def _fetch_one(self, base: str, root: Path, item: LocalFile) -> int:
         rel = item.path.relative_to(root).as_posix()
-        with self.client.http.stream("GET", f"{base}/files/{rel}") as response:
+        with self.client.http.stream("GET", f"{base}/files/{quote(rel)}") as response:
             if response.status_code >= 400:
                 response.read()
                 raise _error_of(response)
@@ -412,7 +439,7 @@ def add_dataset_parser(sub: Any) -> None:
     push.add_argument("directory")
     push.add_argument("dataset", metavar="NS/NAME")
     push.add_argument("--message", "-m", default="", help="what this version is")
-    push.add_argument("--tag", "-t", help="also tag the new version")
+    push.add_argument("--tag", "-t", help="also tag the new version (moving the tag there)")
     push.add_argument("--private", action="store_true",
                       help="only the namespace's owners may read it (new datasets)")
     push.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
