@@ -189,7 +189,8 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     identity = await state.identify(request.headers.get("authorization"))
     ref = ServiceRef.parse(f"{ns}/{name}@{version}")
     authorize(identity, Action.CALL, ref.qualified_name)
-    assert identity is not None
+    assert identity is not None and state.limits is not None
+    state.limits.take(identity.name)
     manifest = await state.catalog.resolve(ref)
     spec = find_method(manifest, method)
     mode = request.query_params.get("mode", "sync")
@@ -226,6 +227,7 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
         return await _run_pipeline(state, manifest, rid, identity, inputs, mapping, timeout_s,
                                    mode, answer)
     await state.broker.require_live_worker(service)
+    state.limits.admit(service, state.broker.queue_depth.get(service, (0, 0))[0])  # type: ignore[union-attr]
     # A binary body is forwarded as it came: the worker decodes the same bytes in place.
     forward = body if sent is Encoding.BINARY and not ros.converted else encode_binary(
         {"inputs": inputs})
@@ -278,10 +280,9 @@ def _timeout(state: GatewayState, request: Request, tree: dict[str, Any]) -> flo
         value = float(raw)
     except (TypeError, ValueError):
         raise BadRequest(f"timeout {raw!r}: expected seconds as a number") from None
-    if not 0 < value <= state.settings.max_timeout_s:
-        raise BadRequest(f"timeout {value:g} s: expected more than 0 and at most "
-                         f"{state.settings.max_timeout_s:g} s")
-    return value
+    if not value > 0:
+        raise BadRequest(f"timeout {value:g} s: expected a positive number of seconds")
+    return min(value, state.settings.max_timeout_s)  # the operator's cap wins
 
 
 def _reply_response(state: GatewayState, reply: Reply, answer: Encoding,

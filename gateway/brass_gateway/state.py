@@ -13,6 +13,7 @@ from brass_registry.datasets import FilesystemDatasetStore
 from brass_registry.identity import ANONYMOUS, Identity, TokenStore
 
 from .broker import Broker
+from .limits import Limits
 from .logs import AccessLog
 from .metrics import GatewayMetrics
 from .settings import GatewaySettings
@@ -29,6 +30,12 @@ class GatewayState:
     datasets: FilesystemDatasetStore
     metrics: GatewayMetrics
     access_log: AccessLog = field(default_factory=AccessLog)
+    limits: Limits | None = None
+
+    def __post_init__(self) -> None:
+        if self.limits is None:
+            self.limits = Limits(self.settings.rate_per_s, self.settings.rate_burst,
+                                 self.settings.max_queue)
 
     async def identify(self, authorization: str | None) -> Identity | None:
         token = None
