@@ -26,6 +26,7 @@ from .controller import ReplicaController
 from .dataset_api import dataset_router
 from .datasets import open_dataset_store
 from .runtimes import die_with_parent
+from .tokens_api import tokens_router
 
 
 def platform_app(settings: GatewaySettings, controller: ReplicaController | None) -> Any:
@@ -33,7 +34,8 @@ def platform_app(settings: GatewaySettings, controller: ReplicaController | None
     store = open_dataset_store(settings.home / "datasets")
     return create_asgi(create_app(settings, extra_routers=(registry_router(controller),
                                                            dataset_router(store),
-                                                           leaderboard_router(store))))
+                                                           leaderboard_router(store),
+                                                           tokens_router())))
 
 
 def uvicorn_config(app: Any, **kwargs: Any) -> Any:

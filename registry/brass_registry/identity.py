@@ -17,7 +17,7 @@ from enum import Enum
 from typing import Any
 
 from brass import _keys
-from brass._exceptions import Forbidden, Unauthorized
+from brass._exceptions import Forbidden, NotFound, Unauthorized
 
 
 class Action(str, Enum):
@@ -45,6 +45,7 @@ ANONYMOUS = Identity("anonymous", frozenset({Action.CALL.value, Action.DATASET_R
 # call would cost more than the rest of authentication. Revocation takes effect after this.
 IDENTITY_CACHE_S = 5.0
 IDENTITY_CACHE_SIZE = 10_000
+TOKEN_ID_LENGTH = 12
 
 
 def token_digest(token: str) -> str:
@@ -74,6 +75,31 @@ class TokenStore:
 
     def exists_sync(self, token: str) -> bool:
         return bool(self.redis.hexists(_keys.TOKENS, token_digest(token)))
+
+    # -- management (asyncio client): tokens are named by the first 12 hex digits of their
+    # digest, which is all that is ever shown of them after creation.
+    async def create(self, name: str, scopes: set[str]) -> tuple[str, str]:
+        """A new token (returned once, never stored) and its id."""
+        token = new_token()
+        await self.redis.hset(_keys.TOKENS, token_digest(token), self._record(name, scopes))
+        return token, token_digest(token)[:TOKEN_ID_LENGTH]
+
+    async def list(self) -> list[dict[str, Any]]:
+        records = await self.redis.hgetall(_keys.TOKENS)
+        return sorted(({"id": digest.decode()[:TOKEN_ID_LENGTH], **json.loads(raw)}
+                       for digest, raw in records.items()), key=lambda r: r["created"])
+
+    async def revoke(self, token_id: str) -> dict[str, Any]:
+        """Remove the token whose id is ``token_id`` (NotFound if none, or several match)."""
+        matches = [d for d in await self.redis.hkeys(_keys.TOKENS)
+                   if d.decode().startswith(token_id)]
+        if len(token_id) < 8 or len(matches) != 1:
+            raise NotFound(f"no single token has id {token_id!r}; 'brass token list' shows "
+                           "the ids")
+        record = json.loads(await self.redis.hget(_keys.TOKENS, matches[0]))
+        await self.redis.hdel(_keys.TOKENS, matches[0])
+        self._cache.clear()
+        return {"id": token_id, **record}
 
     async def identify(self, token: str | None) -> Identity | None:
         if not token:

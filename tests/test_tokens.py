@@ -1,0 +1,60 @@
+"""Tokens: created once and shown once, stored as digests, scoped, revocable; a token with
+only the call scope cannot load services or manage tokens; tokens never reach the logs."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import httpx
+import pytest
+from brass_test_services import Echo
+
+import brass
+from conftest import wait_for
+
+
+def _cli(platform, *args):
+    env = {**os.environ, "BRASS_HOME": str(platform.home), "BRASS_URL": platform.url}
+    return subprocess.run([sys.executable, "-m", "brass._cli", *args], capture_output=True,
+                          text=True, env=env, timeout=120)
+
+
+def test_create_list_use_and_revoke_a_token(platform):
+    platform.load(Echo, "test/tokens_echo")
+    made = _cli(platform, "token", "create", "robot-7", "--scope", "call")
+    assert made.returncode == 0, made.stderr
+    token, summary = made.stdout.splitlines()[:2]
+    token_id = summary.split()[1].rstrip(":")
+    listing = _cli(platform, "token", "list")
+    assert token_id in listing.stdout and "robot-7" in listing.stdout
+    assert token not in listing.stdout
+
+    robot = httpx.Client(base_url=platform.url, headers={"authorization": f"Bearer {token}"})
+    assert robot.post("/v1/services/test/tokens_echo/latest/echo",
+                      json={"inputs": {"value": 1}}).status_code == 200
+    manifest = brass.build_manifest(Echo, "test", "robot_loaded").model_dump(mode="json")
+    forbidden = robot.put("/v1/services/test/robot_loaded/0.1.0",
+                          json={"manifest": manifest, "replicas": 0})
+    assert forbidden.status_code == 403
+    assert robot.get("/v1/tokens").status_code == 403
+
+    assert _cli(platform, "token", "revoke", token_id).returncode == 0
+    wait_for(lambda: robot.post("/v1/services/test/tokens_echo/latest/echo",
+                                json={"inputs": {"value": 1}}).status_code == 401, 30,
+             interval_s=0.25, what="the revoked token to be refused")
+    robot.close()
+    logs = "".join(p.read_text(errors="replace") for p in platform.home.rglob("*.log"))
+    assert token not in logs and platform.token not in logs
+
+
+def test_unknown_token_id_is_404(platform):
+    revoked = _cli(platform, "token", "revoke", "0000000000ff")
+    assert revoked.returncode == 1 and "NotFound" in revoked.stderr
+
+
+@pytest.mark.parametrize("scope", ["nonsense"])
+def test_bad_scope_is_refused_by_the_cli(platform, scope):
+    made = _cli(platform, "token", "create", "x", "--scope", scope)
+    assert made.returncode == 2 and "invalid choice" in made.stderr
