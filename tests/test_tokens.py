@@ -58,3 +58,29 @@ def test_unknown_token_id_is_404(platform):
 def test_bad_scope_is_refused_by_the_cli(platform, scope):
     made = _cli(platform, "token", "create", "x", "--scope", scope)
     assert made.returncode == 2 and "invalid choice" in made.stderr
+
+
+def test_only_a_namespaces_owners_load_into_it(platform):
+    def token(name: str) -> httpx.Client:
+        made = _cli(platform, "token", "create", name, "--scope", "call", "--scope", "load")
+        assert made.returncode == 0, made.stderr
+        return httpx.Client(base_url=platform.url,
+                            headers={"authorization": f"Bearer {made.stdout.split()[0]}"})
+
+    def load(client: httpx.Client, ns: str, name: str, version: str) -> int:
+        manifest = brass.build_manifest(Echo, ns, name, version).model_dump(mode="json")
+        return client.put(f"/v1/services/{ns}/{name}/{version}",
+                          json={"manifest": manifest, "replicas": 0}).status_code
+
+    alice, bob = token("alice"), token("bob")
+    assert load(alice, "alicelab", "echo", "1.0.0") == 200  # claims the unowned namespace
+    assert load(alice, "alicelab", "echo", "1.1.0") == 200
+    assert load(bob, "alicelab", "echo", "2.0.0") == 403
+    assert load(bob, "brass", "pointcloud_filter", "9.0.0") == 403  # the platform's own
+    assert bob.put("/v1/services/alicelab/echo/1.0.0/replicas",
+                   json={"replicas": 3}).status_code == 403
+    with platform.http() as admin:
+        versions = admin.get("/v1/services/alicelab/echo").json()["versions"]
+    assert [v["version"] for v in versions] == ["1.0.0", "1.1.0"]
+    alice.close()
+    bob.close()

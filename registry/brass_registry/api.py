@@ -16,6 +16,7 @@ from brass._references import ServiceRef
 
 from .catalog import ServiceCatalog
 from .controller import ReplicaController
+from .dataset_access import NamespaceOwners
 from .identity import Action, authorize
 
 
@@ -38,11 +39,21 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
         return authorize(await gateway(request).identify(request.headers.get("authorization")),
                          action, resource)
 
+    async def owner(request: Request, ref: ServiceRef) -> Any:
+        """Only a namespace's owners (and admins) load into it; the first identity to load
+        into a namespace nobody owns yet becomes its owner."""
+        who = await identity(request, Action.LOAD, ref.qualified_name)
+        if who.is_admin:
+            return who
+        owners = await NamespaceOwners(gateway(request).redis).claim(ref.namespace, who.name)
+        return authorize(who, Action.LOAD, ref.qualified_name,
+                         lambda checked, _ns: checked.name in owners)
+
     @router.put("/v1/services/{ns}/{name}/{version}", summary="Load a service version")
     async def load(ns: str, name: str, version: str, body: LoadRequest,
                    request: Request) -> dict[str, Any]:
         ref = ServiceRef.parse(f"{ns}/{name}@{version}")
-        await identity(request, Action.LOAD, ref.qualified_name)
+        await owner(request, ref)
         manifest = body.manifest
         if (manifest.qualified_name, manifest.version) != (ref.qualified_name, ref.selector):
             raise ValidationError(f"the manifest describes {manifest.qualified_name}@"
@@ -58,7 +69,7 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
     async def set_replicas(ns: str, name: str, version: str, body: ReplicasRequest,
                            request: Request) -> dict[str, Any]:
         ref = ServiceRef.parse(f"{ns}/{name}@{version}")
-        await identity(request, Action.LOAD, ref.qualified_name)
+        await owner(request, ref)
         manifest = await gateway(request).catalog.resolve(ref)
         if manifest.runtime.kind is RuntimeKind.PIPELINE:
             raise BadRequest(f"{manifest.qualified_name} is a pipeline: it has no replicas")
@@ -70,7 +81,7 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
     async def load_pipeline(ns: str, name: str, version: str, spec: PipelineSpec,
                             request: Request) -> dict[str, Any]:
         ref = ServiceRef.parse(f"{ns}/{name}@{version}")
-        await identity(request, Action.LOAD, ref.qualified_name)
+        await owner(request, ref)
         if (spec.qualified_name, spec.version) != (ref.qualified_name, ref.selector):
             raise ValidationError(f"the spec describes {spec.qualified_name}@{spec.version}, "
                                   f"not {ref}")

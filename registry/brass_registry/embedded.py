@@ -29,12 +29,14 @@ from brass_datasets.bundled import register_bundled_benchmarks
 from .bundled import bundled_manifests
 from .catalog import ServiceCatalog
 from .controller import ReplicaController
+from .dataset_access import owners_key
 from .datasets import open_dataset_store
 from .gateways import stop_gateways
 from .identity import Action, TokenStore
 from .runtimes import ProcessRuntime
 
 log = logging.getLogger("brass.up")
+LOCAL_ADMIN = "local-admin"
 
 
 @dataclass
@@ -71,7 +73,7 @@ class EmbeddedPlatform:
         existing = self.home.read(self.home.token_file)
         if existing and tokens.exists_sync(existing):
             return
-        token = tokens.create_sync("local-admin", {a.value for a in Action})
+        token = tokens.create_sync(LOCAL_ADMIN, {a.value for a in Action})
         self.home.token_file.write_text(token + "\n")
         os.chmod(self.home.token_file, stat.S_IRUSR | stat.S_IWUSR)
 
@@ -129,6 +131,9 @@ class EmbeddedPlatform:
             client = redis_async.Redis.from_url(redis_url)
             try:
                 for manifest in manifests:
+                    # The platform's own namespaces: nobody else may claim them and load,
+                    # say, a newer "latest" of a bundled service.
+                    await client.sadd(owners_key(manifest.namespace), LOCAL_ADMIN)
                     await ServiceCatalog(client).load(manifest)
             finally:
                 await client.aclose()
