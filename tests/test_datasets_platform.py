@@ -352,7 +352,7 @@ def test_dataset_help_lists_every_verb(capsys):
         brass_main(["dataset", "--help"])
     out = capsys.readouterr().out
     assert done.value.code == 0
-    assert all(verb in out for verb in ("push", "pull", "ls", "versions", "diff", "tag"))
+    assert "{push,pull,ls,versions,diff,tag}" in out
 
 
 def test_large_files_stream_one_by_one_both_ways(platform, tmp_path):

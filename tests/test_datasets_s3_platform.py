@@ -47,7 +47,11 @@ def s3_platform(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Plat
         if running is not None:
             stop_platform(running)
         moto.terminate()
-        moto.wait(timeout=30)
+        try:
+            moto.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            moto.kill()
+            moto.wait()
 
 
 def _answers(url: str) -> bool:

@@ -72,15 +72,51 @@ def test_only_a_namespaces_owners_load_into_it(platform):
         return client.put(f"/v1/services/{ns}/{name}/{version}",
                           json={"manifest": manifest, "replicas": 0}).status_code
 
-    alice, bob = token("alice"), token("bob")
-    assert load(alice, "alicelab", "echo", "1.0.0") == 200  # claims the unowned namespace
-    assert load(alice, "alicelab", "echo", "1.1.0") == 200
-    assert load(bob, "alicelab", "echo", "2.0.0") == 403
+    alice, bob = token("olivia"), token("mallory")
+    assert load(alice, "ownerlab", "echo", "1.0.0") == 200  # claims the unowned namespace
+    assert load(alice, "ownerlab", "echo", "1.1.0") == 200
+    assert load(bob, "ownerlab", "echo", "2.0.0") == 403
     assert load(bob, "brass", "pointcloud_filter", "9.0.0") == 403  # the platform's own
-    assert bob.put("/v1/services/alicelab/echo/1.0.0/replicas",
+    assert bob.put("/v1/services/ownerlab/echo/1.0.0/replicas",
                    json={"replicas": 3}).status_code == 403
     with platform.http() as admin:
-        versions = admin.get("/v1/services/alicelab/echo").json()["versions"]
+        versions = admin.get("/v1/services/ownerlab/echo").json()["versions"]
     assert [v["version"] for v in versions] == ["1.0.0", "1.1.0"]
     alice.close()
     bob.close()
+
+
+def test_mappings_respect_dataset_ownership_and_privacy(platform, tmp_path):
+    import io
+    import tarfile
+
+    from brass_test_services import Recorder, StartupCounter
+
+    platform.load(Recorder, "test/mapped_writer")
+    platform.load(StartupCounter, "test/mapped_reader")
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w") as archive:
+        info = tarfile.TarInfo("objects/secret.txt")
+        info.size = 6
+        archive.addfile(info, io.BytesIO(b"secret"))
+    made = _cli(platform, "token", "create", "carol", "--scope", "call", "--scope",
+                "dataset-read", "--scope", "dataset-write")
+    carol = {"authorization": f"Bearer {made.stdout.split()[0]}"}
+    with platform.http() as admin:
+        assert admin.put("/v1/datasets/owned/log", content=buffer.getvalue()).status_code == 200
+        assert admin.put("/v1/datasets/owned/private", content=buffer.getvalue()
+                         ).status_code == 200
+        assert admin.patch("/v1/datasets/owned/private", json={"public": False}
+                           ).status_code == 200
+    with httpx.Client(base_url=platform.url, headers=carol) as http:
+        writes = http.post("/v1/services/test/mapped_writer/latest/append", json={
+            "inputs": {"record": "x", "delay": 0.0, "pid_file": ""},
+            "data_mapping": {"log": "owned/log"}})
+        reads_private = http.post("/v1/services/test/mapped_reader/latest/describe", json={
+            "inputs": {}, "data_mapping": {"models": "owned/private"}})
+        reads_public = http.post("/v1/services/test/mapped_reader/latest/describe", json={
+            "inputs": {}, "data_mapping": {"models": "owned/log"}})
+    assert writes.status_code == 403  # may read it, may not write another's namespace
+    assert reads_private.status_code == 404  # invisible, not forbidden
+    assert "does not exist" in reads_private.json()["error"]["message"]
+    assert reads_public.status_code == 200

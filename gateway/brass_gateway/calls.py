@@ -18,11 +18,12 @@ from fastapi import Request, Response
 
 from brass import _keys
 from brass._codec import Encoding, decode, decode_binary, encode, encode_binary
-from brass._exceptions import BadRequest, NotFound, PayloadTooLarge, ValidationError
+from brass._exceptions import BadRequest, Forbidden, NotFound, PayloadTooLarge, ValidationError
 from brass._manifest import MethodManifest, RuntimeKind, ServiceManifest
 from brass._payloads import INLINE_LIMIT
 from brass._pipeline import PipelineSpec
 from brass._references import DatasetRef, ServiceRef
+from brass_registry.dataset_access import DatasetAccess, NamespaceOwners
 from brass_registry.identity import Action, Identity, authorize
 
 from .broker import Reply
@@ -136,10 +137,11 @@ def parse_body(body: bytes, encoding: Encoding) -> dict[str, Any]:
     return tree
 
 
-def resolve_mapping(state: GatewayState, manifest: ServiceManifest, mapping: Any,
-                    identity: Identity) -> dict[str, dict[str, Any]]:
+async def resolve_mapping(state: GatewayState, manifest: ServiceManifest, mapping: Any,
+                          identity: Identity) -> dict[str, dict[str, Any]]:
     """Each mapped resource as a pinned dataset version; 422 for resources the service does
-    not declare, 404 for unknown datasets."""
+    not declare, 404 for unknown datasets (and for private ones the caller may not read),
+    403 for a writable mapping of a dataset the caller may read but not write."""
     if mapping is None:
         mapping = {}
     if not isinstance(mapping, dict) or not all(isinstance(v, str) for v in mapping.values()):
@@ -152,10 +154,19 @@ def resolve_mapping(state: GatewayState, manifest: ServiceManifest, mapping: Any
                               f"{manifest.qualified_name} does not declare; it declares "
                               f"{sorted(declared)}")
     resolved = {}
+    access = DatasetAccess(state.datasets, NamespaceOwners(state.redis)) if mapping else None
     for name, target in mapping.items():
         ref = DatasetRef.parse(target)
         writable = declared[name].writable
-        authorize(identity, Action.DATASET_WRITE if writable else Action.DATASET_READ, str(ref))
+        assert access is not None
+        try:
+            await access.read(identity, str(ref))
+        except Forbidden:
+            if state.datasets.is_public(ref.qualified_name):
+                raise
+            raise NotFound(f"dataset {ref.qualified_name} does not exist") from None
+        if writable:
+            await access.write(identity, str(ref))
         version = state.datasets.resolve(ref)
         resolved[name] = {"dataset": version.qualified_name, "version": version.version,
                           "writable": writable}
@@ -220,7 +231,7 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
     tree = ros.parse(body) if ros.body else parse_body(body, sent)
     inputs = ros.unwrap(tree.get("inputs", {}), spec)
     check_inputs(spec, inputs)
-    mapping = resolve_mapping(state, manifest, tree.get("data_mapping"), identity)
+    mapping = await resolve_mapping(state, manifest, tree.get("data_mapping"), identity)
     timeout_s = _timeout(state, request, tree)
     service = f"{manifest.qualified_name}@{manifest.version}"
     if manifest.runtime.kind is RuntimeKind.PIPELINE:

@@ -147,7 +147,12 @@ class _FileWriter:
         self.store = store
         self.path = store.tmp / f"upload-{os.getpid()}-{threading.get_ident()}-{next(_names)}"
         # Created read-only (this descriptor may still write): no chmod before adopting.
-        self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o444)
+        flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL
+        try:
+            self.fd = os.open(self.path, flags, 0o444)
+        except FileNotFoundError:  # someone removed the folder under us: make it again
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.fd = os.open(self.path, flags, 0o444)
         self.hash = hashlib.sha256()
         self.size = 0
 
@@ -221,7 +226,11 @@ class FilesystemBlobStore:
 
     def put_file(self, path: Path) -> Blob:
         """Store a file's content (read once: hashed while it is copied)."""
-        fd, name = tempfile.mkstemp(dir=self.tmp, prefix="put-")
+        try:
+            fd, name = tempfile.mkstemp(dir=self.tmp, prefix="put-")
+        except FileNotFoundError:  # someone removed the folder under us: make it again
+            self._tmp.mkdir(parents=True, exist_ok=True)
+            fd, name = tempfile.mkstemp(dir=self.tmp, prefix="put-")
         try:
             with os.fdopen(fd, "wb") as out, open(path, "rb") as source:
                 digest, size = copy_hashing(source, out)

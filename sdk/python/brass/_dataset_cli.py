@@ -139,10 +139,9 @@ def _target(root: Path, rel: str) -> Path:
     return root / clean
 
 
-def _write_verified(chunks: Iterator[bytes | memoryview], digest: str, dest: Path,
-                    where: str) -> int:
-    """Write ``dest`` (its folder exists) if the content hashes to ``digest``; the file
-    appears complete or not at all."""
+def _write_verified(chunks: Iterator[bytes], digest: str, dest: Path, where: str) -> int:
+    """Write streamed content to ``dest`` (its folder exists) if it hashes to ``digest``;
+    the file appears complete or not at all."""
     tmp = dest.with_name(f".{dest.name}.{digest[:16]}.brass-pull")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     hashed, size = hashlib.sha256(), 0
@@ -312,8 +311,13 @@ class DatasetTransfer:
                     raise InternalError(f"pull: the server sent {member.name!r}, which was "
                                         "not asked for")
                 data = view[member.offset_data:member.offset_data + member.size]
-                _write_verified(iter([data]), member.name, targets.pop(member.name),
-                                f"blob {member.name}")
+                if hashlib.sha256(data).hexdigest() != member.name:
+                    raise InternalError(f"pull: blob {member.name[:12]} arrived corrupt; "
+                                        "nothing of it was written")
+                # Checked before it is written: no temporary file is needed (a pull cut
+                # short leaves at worst a partial file, which the next pull replaces).
+                with open(targets.pop(member.name), "wb") as out:
+                    out.write(data)
         if targets:
             raise InternalError(f"pull: the server left out {len(targets)} blob(s)")
         return sum(f.size for f in batch)

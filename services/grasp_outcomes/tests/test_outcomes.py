@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from brass import Pose, ValidationError, WritableResource
+from brass._resources import ChangeKind
 from brass_grasp_outcomes.outcomes import (
     REGIONS,
     Outcome,
@@ -19,9 +22,6 @@ from brass_grasp_outcomes.outcomes import (
     read_outcomes,
 )
 from brass_grasp_outcomes.service import GraspOutcomes
-
-from brass import Pose, ValidationError, WritableResource
-from brass._resources import ChangeKind
 
 # Gripper orientations (x, y, z, w) whose +z approach axis points along -face.
 FROM = {"top": (1.0, 0.0, 0.0, 0.0),                          # z -> -z: coming down
