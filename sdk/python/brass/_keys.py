@@ -40,6 +40,12 @@ def done(request_id: str) -> str:
     return f"{PREFIX}done:{request_id}"
 
 
+def committed(request_id: str, resource: str) -> str:
+    """The dataset version a request's writable resource committed (kept as long as the
+    ``done`` marker), so a redelivered request does not commit its changes twice."""
+    return f"{PREFIX}committed:{request_id}:{resource}"
+
+
 def job(job_id: str) -> str:
     return f"{PREFIX}job:{job_id}"
 

@@ -445,17 +445,26 @@ class Worker:
         return commit
 
     def _commit(self, writable: dict[str, WritableResource], rid: str) -> dict[str, int]:
+        """Commit each writable resource's changes, once per request: a request redelivered
+        after its first worker committed and died finds the commit recorded and does not
+        apply the same changes again."""
         committed = {}
         for name, resource in writable.items():
-            if resource.changes:
-                store, _ = self._dataset_access()
-                version = store.commit(resource.dataset, resource.version,
-                                       list(resource.changes.values()),
-                                       message=f"call {rid} of {self.config.service}",
-                                       author=self.config.service)
-                committed[name] = version.version
-            else:
+            if not resource.changes:
                 committed[name] = resource.version  # a checkpoint may have moved it
+                continue
+            record = _keys.committed(rid, name)
+            earlier = self.redis.get(record)
+            if earlier is not None:
+                committed[name] = int(earlier)
+                continue
+            store, _ = self._dataset_access()
+            version = store.commit(resource.dataset, resource.version,
+                                   list(resource.changes.values()),
+                                   message=f"call {rid} of {self.config.service}",
+                                   author=self.config.service)
+            self.redis.set(record, version.version, ex=_keys.DONE_TTL_S)
+            committed[name] = version.version
         return committed
 
     # -- the reply
