@@ -81,7 +81,7 @@ class Case:
 
 
 @contextmanager
-def servers(tmp: Path) -> Iterator[tuple[str, str, str]]:
+def servers(tmp: Path, gateways: int = 1) -> Iterator[tuple[str, str, str]]:
     """Baseline URL, Brass URL and Brass token; everything stopped on exit."""
     run_id = uuid.uuid4().hex
     home = tmp / "home"
@@ -98,7 +98,8 @@ def servers(tmp: Path) -> Iterator[tuple[str, str, str]]:
                               "--http", "httptools", "--workers", "1", "--no-access-log",
                               "--log-level", "warning"], env, tmp / "baseline.log"))
         leaders.append(spawn([sys.executable, "-m", "brass._cli", "up", "--port", "0",
-                              "--no-bundled"], env, tmp / "brass-up.log"))
+                              "--no-bundled", "--gateways", str(gateways)], env,
+                             tmp / "brass-up.log"))
         baseline = f"http://127.0.0.1:{port}"
         wait_for(lambda: get_ok(f"{baseline}/openapi.json"), 60, "the baseline server")
 
@@ -260,6 +261,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true",
                         help="smoke run: fewer calls and a 3 s wrk (writes gateway-quick.md)")
+    parser.add_argument("--gateways", type=int, default=1,
+                        help="gateway processes of 'brass up' (the baseline has one)")
     args = parser.parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run the clean-up on SIGTERM too
     if shutil.which("wrk") is None:
@@ -270,7 +273,7 @@ def main() -> int:
     rates: dict[str, dict[str, float]] = {}
     with ExitStack() as stack:
         tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="brass-bench-")))
-        baseline, url, token = stack.enter_context(servers(tmp))
+        baseline, url, token = stack.enter_context(servers(tmp, args.gateways))
         auth = {"authorization": f"Bearer {token}"}
         for case in cases:
             path = "/json" if case.media == Encoding.VERBOSE.value else "/raw"
@@ -286,12 +289,14 @@ def main() -> int:
                              tmp, "brass")
     result = table(lat, rates, cases)
     print(result)
-    report = f"# Gateway benchmark\n\n{environment(cases, seconds, load)}\n\n{result}\n"
-    name = "gateway-quick.md" if args.quick else "gateway.md"
+    report = (f"# Gateway benchmark\n\n{environment(cases, seconds, load)}\n"
+              f"- Brass gateway processes: {args.gateways}\n\n{result}\n")
+    name = "gateway-quick.md" if args.quick else (
+        "gateway.md" if args.gateways == 1 else f"gateway-{args.gateways}gw.md")
     (HERE / "results").mkdir(exist_ok=True)
     (HERE / "results" / name).write_text(report)
     readme = HERE / "README.md"
-    if not args.quick and readme.exists():
+    if not args.quick and args.gateways == 1 and readme.exists():
         block = re.compile(r"(<!-- gateway-table -->\n).*?(<!-- /gateway-table -->)", re.S)
         body = report.removeprefix("# Gateway benchmark\n\n")
         readme.write_text(block.sub(lambda m: f"{m[1]}{body}\n{m[2]}", readme.read_text()))
