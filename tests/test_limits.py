@@ -24,9 +24,24 @@ def limited(tmp_path_factory):
         stop_platform(running)
 
 
+def robot_token(platform) -> str:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "BRASS_HOME": str(platform.home), "BRASS_URL": platform.url}
+    made = subprocess.run([sys.executable, "-m", "brass._cli", "token", "create", "robot"],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert made.returncode == 0, made.stderr
+    return made.stdout.split()[0]
+
+
 def test_rate_limit_is_429_with_retry_after(limited):
+    import httpx
+
     statuses = []
-    with limited.http() as http:
+    with httpx.Client(base_url=limited.url, headers={
+            "authorization": f"Bearer {robot_token(limited)}"}) as http:
         for _ in range(12):
             response = http.post("/v1/services/test/limited_echo/latest/echo",
                                  json={"inputs": {"value": 1}})
@@ -36,6 +51,13 @@ def test_rate_limit_is_429_with_retry_after(limited):
                 assert "rate" in response.json()["error"]["message"]
                 break
     assert statuses[0] == 200 and statuses[-1] == 429
+
+
+def test_admins_are_not_rate_limited(limited):
+    with limited.http() as http:
+        statuses = {http.post("/v1/services/test/limited_echo/latest/echo",
+                              json={"inputs": {"value": 1}}).status_code for _ in range(12)}
+    assert statuses == {200}
 
 
 def test_full_queue_is_503_not_unbounded(limited):

@@ -201,7 +201,7 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     ref = ServiceRef.parse(f"{ns}/{name}@{version}")
     authorize(identity, Action.CALL, ref.qualified_name)
     assert identity is not None and state.limits is not None
-    state.limits.take(identity.name)
+    state.limits.take(identity.name, exempt=identity.is_admin)
     manifest = await state.catalog.resolve(ref)
     spec = find_method(manifest, method)
     mode = request.query_params.get("mode", "sync")

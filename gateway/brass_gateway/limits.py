@@ -31,9 +31,10 @@ class Limits:
     max_queue: int
     _buckets: dict[str, _Bucket] = field(default_factory=dict)
 
-    def take(self, identity: str) -> None:
-        """Spend one call of ``identity``'s budget, or raise RateLimited."""
-        if self.rate_per_s <= 0:
+    def take(self, identity: str, exempt: bool = False) -> None:
+        """Spend one call of ``identity``'s budget, or raise RateLimited. Admin identities
+        (the operators) are ``exempt``."""
+        if self.rate_per_s <= 0 or exempt:
             return
         now = time.monotonic()
         bucket = self._buckets.get(identity)

@@ -19,8 +19,8 @@ class GatewaySettings:
     default_timeout_s: float = 60.0
     max_timeout_s: float = 3600.0
     allow_anonymous: bool = False
-    rate_per_s: float = 2000.0      # calls per second per token (0: unlimited)
-    rate_burst: float = 4000.0
+    rate_per_s: float = 1000.0      # calls per second per token (0: unlimited; admins exempt)
+    rate_burst: float = 2000.0
     max_queue: int = 10_000         # waiting requests per service version before 503
     gateway_id: str = field(default_factory=lambda: f"gw-{os.getpid()}-{secrets.token_hex(3)}")
 
@@ -34,8 +34,8 @@ class GatewaySettings:
             "default_timeout_s": float(os.environ.get("BRASS_DEFAULT_TIMEOUT_S", 60)),
             "allow_anonymous": os.environ.get("BRASS_ALLOW_ANONYMOUS", "") == "1",
             "max_timeout_s": float(os.environ.get("BRASS_MAX_TIMEOUT_S", 3600)),
-            "rate_per_s": float(os.environ.get("BRASS_RATE_PER_S", 2000)),
-            "rate_burst": float(os.environ.get("BRASS_RATE_BURST", 4000)),
+            "rate_per_s": float(os.environ.get("BRASS_RATE_PER_S", 1000)),
+            "rate_burst": float(os.environ.get("BRASS_RATE_BURST", 2000)),
             "max_queue": int(os.environ.get("BRASS_MAX_QUEUE", 10_000)),
         }
         if os.environ.get("BRASS_PAYLOAD_DIR"):

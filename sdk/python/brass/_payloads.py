@@ -22,7 +22,6 @@ from . import _keys
 INLINE_LIMIT = 64 * 1024
 PAYLOAD_TTL_S = 3600
 IOV_MAX = 1024
-_POPULATE = getattr(mmap, "MAP_POPULATE", 0)
 
 
 class PayloadStore(Protocol):
@@ -66,9 +65,7 @@ class FilePayloadStore:
             size = os.fstat(f.fileno()).st_size
             if size == 0:
                 return b""
-            # Populated at once: one call instead of a page fault for every 4 KiB read.
-            return mmap.mmap(f.fileno(), size, flags=mmap.MAP_SHARED | _POPULATE,
-                             prot=mmap.PROT_READ)
+            return mmap.mmap(f.fileno(), size, access=mmap.ACCESS_READ)
 
     def delete(self, ref: str) -> None:
         try:
