@@ -2,11 +2,11 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-PACKAGES := -e sdk/python[worker,ros] -e registry[s3] -e gateway -e services/pointcloud_filter \
+PACKAGES := -e sdk/python[worker,ros,docker] -e registry[s3] -e gateway -e services/pointcloud_filter \
             -e services/grasp_outcomes -e datasets[models,sim,browser]
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test test-all lint bench clean
+.PHONY: install run test test-all lint bench fuzz clean base-image
 
 install: $(STAMP)
 
@@ -25,12 +25,21 @@ run: install
 test: install
 	$(PY) -m pytest
 
+# The Docker base images (brass/debian, brass/base, brass/base-sci) from Debian packages and
+# a host wheel cache; unchanged images are kept (docker/build_base.py).
+base-image: install
+	$(PY) docker/build_base.py
+
 lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 
 bench: install
 	$(PY) bench/gateway.py
+
+# The long fuzz run: thousands of schemathesis requests against the gateway's OpenAPI schema.
+fuzz: install
+	BRASS_FUZZ_EXAMPLES=200 $(PY) -m pytest tests/test_fuzz_api.py tests/test_malformed.py -q
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info */*.egg-info

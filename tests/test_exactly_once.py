@@ -5,10 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from brass_registry.datasets import open_dataset_store
-
 from brass import DatasetRef
 from brass._worker import Worker, WorkerConfig
+from brass_registry.datasets import open_dataset_store
 
 
 def test_a_redelivered_request_commits_once(redis_server, tmp_path):

@@ -12,6 +12,7 @@ from typing import Any
 
 from brass import _keys
 from brass._exceptions import DeadlineExceeded, ServiceUnavailable
+from brass_registry.autoscaler import WAKE_CHANNEL, scales_from_zero
 
 from .resp import RespConnection
 
@@ -175,13 +176,20 @@ class Broker:
 
     # -- liveness
     async def require_live_worker(self, service: str) -> None:
-        """503 with Retry-After when no worker of ``service`` sent a heartbeat lately."""
+        """503 with Retry-After when no worker of ``service`` sent a heartbeat lately,
+        unless its scaling policy lets it start from zero replicas."""
         now = time.monotonic()
         if self._live.get(service, 0.0) > now:
             return
         since = time.time() * 1000 - LIVENESS_WINDOW_MS
         if await self.redis.zcount(_keys.workers(service), since, "+inf") > 0:
             self._live[service] = now + LIVENESS_CACHE_S
+            return
+        if await scales_from_zero(self.redis, service):
+            # Scaled to zero while idle: the call waits in the stream (bounded by its
+            # deadline) for the replica the autoscaler starts on this wake-up.
+            await self.redis.publish(WAKE_CHANNEL, service)
+            log.info("%s has no replica: cold start requested", service)
             return
         raise ServiceUnavailable(f"{service} has no live worker; start one (brass_load_service"
                                  " --replicas N) or retry shortly", retry_after=1)

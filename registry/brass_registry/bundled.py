@@ -21,6 +21,9 @@ class BundledService:
 BUNDLED = (
     BundledService("brass/pointcloud_filter", "brass_pointcloud_filter.service:PointCloudFilter"),
     BundledService("brass/grasp_outcomes", "brass_grasp_outcomes.service:GraspOutcomes"),
+    BundledService("brass/cloth_disambiguation",
+                   "brass_cloth_disambiguation.service:ClothDisambiguation"),
+    BundledService("brass/cloth_reconfigure", "brass_cloth_reconfigure.service:ClothReconfigure"),
 )
 
 

@@ -30,9 +30,10 @@ class ReplicaController:
     def set_desired(self, manifest: ServiceManifest, count: int) -> None:
         if manifest.runtime.kind not in self.runtimes:
             raise ValueError(f"no {manifest.runtime.kind.value} runtime on this registry")
-        self.redis.hset(_keys.DESIRED_REPLICAS, f"{manifest.qualified_name}@{manifest.version}",
-                        count)
-        self.reconcile()
+        service = f"{manifest.qualified_name}@{manifest.version}"
+        self.redis.hset(_keys.DESIRED_REPLICAS, service, count)
+        with self._lock:  # this version only, so its runtime's errors reach the caller
+            self._reconcile_one(service, count)
 
     def desired(self) -> dict[str, int]:
         return {k.decode(): int(v) for k, v in self.redis.hgetall(_keys.DESIRED_REPLICAS).items()}
@@ -51,25 +52,31 @@ class ReplicaController:
     def reconcile(self) -> None:
         with self._lock:
             for service, count in self.desired().items():
-                self._reconcile_one(service, count)
+                try:
+                    self._reconcile_one(service, count)
+                except Exception:  # one version's runtime failing must not stall the rest
+                    log.exception("reconciling %s failed; retrying", service)
 
     def _reconcile_one(self, service: str, count: int) -> None:
         replicas = self.replicas.setdefault(service, [])
-        for replica in [r for r in replicas if not r.alive()]:
-            log.warning("replica %s of %s exited; replacing it", replica.replica_id, service)
-            replicas.remove(replica)
-        if len(replicas) == count:
+        dead = [r for r in replicas if not r.alive()]
+        if not dead and len(replicas) == count:
             return
-        manifest = self._manifest(service)
+        manifest = self.manifest_of(service)
         if manifest is None:
             return
         runtime = self.runtimes[manifest.runtime.kind]
+        for replica in dead:
+            log.warning("replica %s of %s exited; replacing it", replica.replica_id, service)
+            replicas.remove(replica)
+            runtime.stop(replica)  # a container is removed (its log kept)
         while len(replicas) < count:
             replicas.append(runtime.start(manifest))
         while len(replicas) > count:
             runtime.stop(replicas.pop())
 
-    def _manifest(self, service: str) -> ServiceManifest | None:
+    def manifest_of(self, service: str) -> ServiceManifest | None:
+        """The manifest of ``ns/name@1.2.3`` in the catalog, None if it is not loaded."""
         name, _, version = service.partition("@")
         raw = self.redis.hget(_keys.versions(name), version)
         return ServiceManifest.from_json(raw) if raw else None
@@ -81,10 +88,9 @@ class ReplicaController:
         with self._lock:
             everyone = [r for replicas in self.replicas.values() for r in replicas]
             for replica in everyone:  # signal all first, so they wind down together
-                if replica.alive():
-                    replica.process.terminate()  # type: ignore[union-attr]
+                replica.terminate()
             for replica in everyone:
-                kind = self._manifest(replica.service)
+                kind = self.manifest_of(replica.service)
                 runtime = self.runtimes.get(kind.runtime.kind if kind else RuntimeKind.PROCESS)
                 if runtime is not None:
                     runtime.stop(replica)

@@ -22,6 +22,7 @@ from brass_gateway.front import create_asgi
 from brass_gateway.settings import GatewaySettings
 
 from .api import registry_router
+from .autoscaler import autoscale_router
 from .controller import ReplicaController
 from .dataset_api import dataset_router
 from .datasets import open_dataset_store
@@ -33,9 +34,16 @@ def platform_app(settings: GatewaySettings, controller: ReplicaController | None
     """The ASGI app of one gateway process: data plane plus the registry's API."""
     store = open_dataset_store(settings.home / "datasets")
     return create_asgi(create_app(settings, extra_routers=(registry_router(controller),
+                                                           autoscale_router(controller),
                                                            dataset_router(store),
                                                            leaderboard_router(store),
                                                            tokens_router())))
+
+
+def app_from_env() -> Any:
+    """A gateway configured by the environment (``BRASS_REDIS_URL``, ``BRASS_HOME``, ...),
+    for ``uvicorn --factory brass_registry.gateways:app_from_env`` (docker-compose.yml)."""
+    return platform_app(GatewaySettings.from_env(), None)
 
 
 def uvicorn_config(app: Any, **kwargs: Any) -> Any:

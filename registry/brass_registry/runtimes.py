@@ -16,15 +16,33 @@ from typing import Protocol
 from brass._manifest import RuntimeKind, ServiceManifest
 
 
+class ReplicaHandle(Protocol):
+    """What a runtime other than local processes keeps of a replica (a container)."""
+
+    def alive(self) -> bool: ...
+
+    def terminate(self) -> None: ...
+
+
 @dataclass
 class Replica:
     service: str          # ns/name@1.2.3
     replica_id: str
     process: subprocess.Popen[bytes] | None = None
     log_path: Path | None = None
+    handle: ReplicaHandle | None = None
 
     def alive(self) -> bool:
+        if self.handle is not None:
+            return self.handle.alive()
         return self.process is not None and self.process.poll() is None
+
+    def terminate(self) -> None:
+        """Ask the replica to stop, without waiting (``Runtime.stop`` waits)."""
+        if self.handle is not None:
+            self.handle.terminate()
+        elif self.process is not None and self.process.poll() is None:
+            self.process.terminate()
 
 
 class Runtime(Protocol):

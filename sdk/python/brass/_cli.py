@@ -6,7 +6,9 @@
     brass jobs show|wait|cancel ID
     brass dataset push|pull|ls|versions|diff|tag ...   (see brass/_dataset_cli.py)
     brass ros replay BAG --topic T --service NS/NAME --method M   (see brass/ros/_cli.py)
-    brass_load_service NS/NAME --module PKG.MOD:CLASS [--version V] [--replicas N]
+    brass logs NS/NAME [--tail N]                     (see brass/_docker_cli.py)
+    brass_load_service NS/NAME [--module PKG.MOD:CLASS | --image TAG] [--version V]
+                       [--replicas N] [--min-replicas N --max-replicas N]
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from ._client import Client, MethodProxy, ServiceProxy
 from ._codec import encode_verbose
 from ._config import DEFAULT_PORT, BrassHome
 from ._dataset_cli import add_dataset_parser
+from ._docker_cli import add_logs_parser
 from ._exceptions import BrassError, DeclarationError
 from ._manifest import Runtime
 from ._references import ServiceRef
@@ -216,6 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     jobs.set_defaults(func=cmd_jobs)
 
     add_dataset_parser(sub)
+    add_logs_parser(sub)
 
     ros = sub.add_parser("ros", help="ROS interop: 'brass ros replay BAG ...' (brass[ros])",
                          add_help=False)
@@ -272,34 +276,33 @@ def _import_root(cls: type) -> str | None:
 def load_service_main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="brass_load_service",
-        description="Register a service version with the registry and start its replicas.")
+        description="Register a service version with the registry and start its replicas: "
+                    "a local process (--module) or Docker containers (--image, or by default "
+                    "the newest local image brass_build_docker made for NS/NAME).")
     parser.add_argument("service", help="ns/name")
     parser.add_argument("--module", help="the Service class, as package.module:Class "
                         "(a local-process runtime)")
     parser.add_argument("--image", help="a Docker image built by brass_build_docker")
-    parser.add_argument("--version", help="semantic version (default: the class's 'version')")
+    parser.add_argument("--version", help="semantic version (default: the class's 'version', "
+                        "or the newest image's)")
     parser.add_argument("--replicas", type=int, default=1)
+    parser.add_argument("--min-replicas", type=int, help="autoscale: at least this many "
+                        "(0: scale to zero when idle, start on the first call)")
+    parser.add_argument("--max-replicas", type=int, help="autoscale: at most this many")
     parser.add_argument("--url", default=None, help="gateway URL")
     args = parser.parse_args(argv)
-    if bool(args.module) == bool(args.image):
-        parser.error("give exactly one of --module or --image")
-    if args.image:
-        parser.error("--image needs the Docker runtime, which this installation lacks")
-    from ._service import build_manifest
-    from ._worker import load_service_class
-
+    if args.module and args.image:
+        parser.error("give one of --module or --image, not both")
     ref = ServiceRef.parse(args.service)
-    sys.path.insert(0, os.getcwd())  # implementers load from their project folder
-    try:
-        cls = load_service_class(args.module)
-        manifest = build_manifest(cls, ref.namespace, ref.name, args.version,
-                                  Runtime(entry=args.module, path=_import_root(cls)))
-    except (ImportError, AttributeError, TypeError, ValueError, DeclarationError) as exc:
-        print(f"error: cannot load {args.module!r}: {exc}", file=sys.stderr)
+    manifest = (_module_manifest(ref, args.module, args.version) if args.module
+                else _image_manifest(ref, args.image, args.version))
+    if manifest is None:
         return 2
     try:
         with Client(args.url) as client:
             result = client.load(manifest, args.replicas)
+            if args.min_replicas is not None or args.max_replicas is not None:
+                _autoscale(client, manifest, args.min_replicas, args.max_replicas)
     except BrassError as exc:
         print(f"error ({type(exc).__name__}, {exc.status}): {exc.message}", file=sys.stderr)
         return 1
@@ -308,5 +311,40 @@ def load_service_main(argv: list[str] | None = None) -> int:
     for method in manifest.methods:
         print(f"  {method.signature()}")
     return 0
+
+
+def _module_manifest(ref: ServiceRef, module: str, version: str | None) -> Any:
+    from ._service import build_manifest
+    from ._worker import load_service_class
+
+    sys.path.insert(0, os.getcwd())  # implementers load from their project folder
+    try:
+        cls = load_service_class(module)
+        return build_manifest(cls, ref.namespace, ref.name, version,
+                              Runtime(entry=module, path=_import_root(cls)))
+    except (ImportError, AttributeError, TypeError, ValueError, DeclarationError) as exc:
+        print(f"error: cannot load {module!r}: {exc}", file=sys.stderr)
+        return None
+
+
+def _image_manifest(ref: ServiceRef, image: str | None, version: str | None) -> Any:
+    from ._docker_cli import image_manifest_for
+
+    try:
+        return image_manifest_for(ref, image, version)
+    except BrassError as exc:
+        print(f"error: {exc.message}", file=sys.stderr)
+        return None
+
+
+def _autoscale(client: Client, manifest: Any, low: int | None, high: int | None) -> None:
+    low = 1 if low is None else low
+    policy = {"min_replicas": low, "max_replicas": max(low, 1) if high is None else high}
+    client.put_json(f"/v1/services/{manifest.namespace}/{manifest.name}/{manifest.version}"
+                    "/autoscale", policy)
+    print(f"autoscaling between {policy['min_replicas']} and {policy['max_replicas']} "
+          "replica(s)")
+
+
 if __name__ == "__main__":
     raise SystemExit(main())
