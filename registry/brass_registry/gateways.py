@@ -95,7 +95,10 @@ def main(argv: list[str] | None = None) -> int:
 
     configure()
     settings = GatewaySettings.from_env()
-    uvicorn.Server(uvicorn_config(platform_app(settings, None), fd=args.fd)).run()
+    # The socket object is made here, not by uvicorn's ``fd=``: that one assumes a Unix
+    # socket, so TCP connections would lose TCP_NODELAY and wait on delayed ACKs (~40 ms).
+    sock = socket.socket(fileno=args.fd)
+    uvicorn.Server(uvicorn_config(platform_app(settings, None))).run(sockets=[sock])
     return 0
 
 
