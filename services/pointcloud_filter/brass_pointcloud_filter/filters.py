@@ -25,6 +25,7 @@ Conventions
 from __future__ import annotations
 
 import operator
+import os
 from collections.abc import Collection, Mapping
 
 import numpy as np
@@ -52,6 +53,13 @@ _ROTATION_TOLERANCE = 1e-3
 # Voxel indices beyond this cannot be represented exactly in float64 before
 # the cast to int64, so two distant points could share a voxel.
 _MAX_VOXEL_INDEX = 2.0**52
+
+
+def query_threads() -> int:
+    """Threads for k-d tree queries: ``OMP_NUM_THREADS`` when set (a replica limited to one
+    CPU gets 1, so replicas scale instead of contending), else all cores (-1)."""
+    value = os.environ.get("OMP_NUM_THREADS", "")
+    return int(value) if value.isdigit() and int(value) > 0 else -1
 
 
 class FilterInputError(ValueError):
@@ -378,7 +386,7 @@ def statistical_outlier_mask(xyz: np.ndarray, k_neighbors: int = 20,
         )
     valid_points = flat[valid].astype(np.float64)
     # k + 1 because each point is its own nearest neighbour at distance 0.
-    distances, _ = cKDTree(valid_points).query(valid_points, k=k + 1, workers=-1)
+    distances, _ = cKDTree(valid_points).query(valid_points, k=k + 1, workers=query_threads())
     mean_distances = distances[:, 1:].mean(axis=1)
     threshold = mean_distances.mean() + ratio * mean_distances.std()
     return _scatter(valid, mean_distances <= threshold, points.shape[:-1])
@@ -398,7 +406,7 @@ def radius_outlier_mask(xyz: np.ndarray, radius: float, min_neighbors: int) -> n
     if len(valid_points) == 0:
         return valid.reshape(points.shape[:-1])
     counts = cKDTree(valid_points).query_ball_point(
-        valid_points, r=search_radius, return_length=True, workers=-1)
+        valid_points, r=search_radius, return_length=True, workers=query_threads())
     # The ball around a point always contains the point itself.
     return _scatter(valid, counts - 1 >= needed, points.shape[:-1])
 
