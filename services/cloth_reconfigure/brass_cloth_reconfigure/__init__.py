@@ -1,0 +1,1 @@
+"""brass/cloth_reconfigure: the reconfiguration phase of chapter 3 of the source."""
