@@ -24,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Protocol
 
+from brass._digest import CHUNK, sha256_file
 from brass._exceptions import InternalError, NotFound, ValidationError
 
-CHUNK = 1 << 20
 Data = bytes | bytearray | memoryview
 _names = itertools.count()
 _DIGEST_RE = re.compile(r"^[0-9a-f]{64}$")
@@ -45,14 +45,6 @@ def check_digest(digest: str) -> str:
         raise ValidationError(f"blob id {digest!r}: expected a SHA-256 digest as 64 lowercase "
                               "hex digits")
     return digest
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(CHUNK):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def corrupt(digest: str, where: str) -> InternalError:

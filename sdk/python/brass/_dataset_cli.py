@@ -29,11 +29,11 @@ from typing import Any, TypeVar
 from urllib.parse import quote
 
 from ._client import Client, _error_of
+from ._digest import CHUNK, sha256_file
 from ._exceptions import InternalError, ValidationError
 from ._references import DatasetRef
 from ._resources import clean_path, dataset_tree
 
-CHUNK = 1 << 20
 BATCH_BYTES = 16 * 1024 * 1024   # a tar of small blobs, either way
 BATCH_FILES = 1000
 LARGE_FILE = 16 * 1024 * 1024    # sent or fetched alone, streamed
@@ -78,14 +78,6 @@ class PullReport:
     downloaded_blobs: int
     downloaded_bytes: int
     skipped_files: int
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(CHUNK):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def human(size: float) -> str:

@@ -64,12 +64,22 @@ def _split(text: str, kind: str) -> tuple[str, str, str | None]:
 
 
 @dataclass(frozen=True)
-class ServiceRef:
-    """``ns/name`` plus a version selector: exact ``1.2.3``, prefix ``1.2`` or ``latest``."""
-
+class _Reference:
     namespace: str
     name: str
     selector: str = LATEST
+
+    @property
+    def qualified_name(self) -> str:
+        return f"{self.namespace}/{self.name}"
+
+    def __str__(self) -> str:
+        return f"{self.qualified_name}@{self.selector}"
+
+
+@dataclass(frozen=True)
+class ServiceRef(_Reference):
+    """``ns/name`` plus a version selector: exact ``1.2.3``, prefix ``1.2`` or ``latest``."""
 
     @classmethod
     def parse(cls, text: str) -> ServiceRef:
@@ -80,10 +90,6 @@ class ServiceRef:
                 f"service reference {text!r}: version {selector!r} must be 1.2.3, 1.2, 1 "
                 "or latest")
         return cls(ns, name, selector)
-
-    @property
-    def qualified_name(self) -> str:
-        return f"{self.namespace}/{self.name}"
 
     @property
     def is_exact(self) -> bool:
@@ -104,17 +110,10 @@ class ServiceRef:
     def pinned(self, version: Version) -> ServiceRef:
         return ServiceRef(self.namespace, self.name, str(version))
 
-    def __str__(self) -> str:
-        return f"{self.qualified_name}@{self.selector}"
-
 
 @dataclass(frozen=True)
-class DatasetRef:
+class DatasetRef(_Reference):
     """``ns/name`` plus ``latest``, an integer version or a tag."""
-
-    namespace: str
-    name: str
-    selector: str = LATEST
 
     @classmethod
     def parse(cls, text: str) -> DatasetRef:
@@ -127,12 +126,5 @@ class DatasetRef:
         return cls(ns, name, selector)
 
     @property
-    def qualified_name(self) -> str:
-        return f"{self.namespace}/{self.name}"
-
-    @property
     def version_number(self) -> int | None:
         return int(self.selector) if self.selector.isdigit() else None
-
-    def __str__(self) -> str:
-        return f"{self.qualified_name}@{self.selector}"
