@@ -74,13 +74,13 @@ def test_full_queue_is_503_not_unbounded(limited):
             return "requests waiting" in exc.message
         return False
 
-    wait_for(refused, 60, interval_s=0.25, what="the queue bound to refuse new requests")
+    assert wait_for(refused, 60, interval_s=0.25, what="the queue bound to refuse new requests")
 
 
 def test_deadline_is_capped(limited):
 
     service = limited.connect("brass://test/limited_slow", timeout_s=120)
-    wait_for(lambda: _capped(service), 60, interval_s=0.25, what="a capped deadline")
+    assert wait_for(lambda: _capped(service), 60, interval_s=0.25, what="a capped deadline")
 
 
 def _capped(service) -> bool:
