@@ -8,8 +8,10 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,6 +76,29 @@ class Platform:
             wait_for(lambda: len(self.live_workers(service)) == replicas, 60,
                      what=f"{replicas} live worker(s) of {service}")
         return manifest
+
+    @contextmanager
+    def redis_commands(self) -> Iterator[list[str]]:
+        """Every command Redis executes inside the block, as MONITOR reports it."""
+        commands: list[str] = []
+        watching = threading.Event()
+
+        def monitor() -> None:
+            with self.redis().monitor() as stream:
+                watching.set()
+                for command in stream.listen():
+                    commands.append(command["command"])
+                    if "stop-monitor" in command["command"]:
+                        return
+
+        watcher = threading.Thread(target=monitor, daemon=True)
+        watcher.start()
+        watching.wait(10)
+        try:
+            yield commands
+        finally:
+            self.redis().get("stop-monitor")
+            watcher.join(10)
 
     def redis(self) -> Any:
         import redis

@@ -4,7 +4,6 @@ error path of the core issue (404, 422, 400, 413, 500, 503, 504)."""
 from __future__ import annotations
 
 import json
-import threading
 
 import msgpack
 import numpy as np
@@ -56,23 +55,8 @@ def test_typed_values_round_trip(echo, encoding):
 def test_large_cloud_travels_out_of_band(echo):
     service = echo.connect("brass://test/echo")
     cloud = organized_cloud(480, 640, seed=1)  # about 4.9 MB with colour
-    commands: list[str] = []
-    watching = threading.Event()
-
-    def monitor() -> None:  # every command Redis executes, as MONITOR reports it
-        with echo.redis().monitor() as stream:
-            watching.set()
-            for command in stream.listen():
-                commands.append(command["command"])
-                if "stop-monitor" in command["command"]:
-                    return
-
-    watcher = threading.Thread(target=monitor, daemon=True)
-    watcher.start()
-    watching.wait(10)
-    result = service.echo_cloud.call(cloud, "big")
-    echo.redis().get("stop-monitor")
-    watcher.join(10)
+    with echo.redis_commands() as commands:
+        result = service.echo_cloud.call(cloud, "big")
     assert result.outputs["point_cloud"] == cloud
     requests = [c for c in commands if c.startswith("XADD brass:stream:test/echo@1.0.0")]
     replies = [c for c in commands if "XADD" in c and "brass:replies:" in c]

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import pytest
 from brass_test_services import Failing, Relay, Slow
@@ -76,25 +74,10 @@ def test_intermediate_cloud_moves_worker_to_worker(services):
     with services.client() as client:
         client.load_pipeline(filter_then_detect("1.0.1"))
     xyz = np.vstack([mug, np.zeros((480 * 640 - 40, 3), np.float32)]).reshape(480, 640, 3)
-    commands: list[str] = []
-    ready = threading.Event()
-
-    def monitor() -> None:
-        with services.redis().monitor() as stream:
-            ready.set()
-            for command in stream.listen():
-                commands.append(command["command"])
-                if "stop-monitor" in command["command"]:
-                    return
-
-    watcher = threading.Thread(target=monitor, daemon=True)
-    watcher.start()
-    ready.wait(10)
     pipeline = services.connect("brass://test/filter_then_detect@1.0.1",
                                 data_mapping={"candidate_objects": kitchen})
-    assert pipeline.run(PointCloud(xyz=xyz))[1] == ["mug"]
-    services.redis().get("stop-monitor")
-    watcher.join(10)
+    with services.redis_commands() as commands:
+        assert pipeline.run(PointCloud(xyz=xyz))[1] == ["mug"]
     detect = [c for c in commands if c.startswith("XADD brass:stream:test/recognition")]
     assert detect and "$ref" in detect[-1] and len(detect[-1]) < 3000
 

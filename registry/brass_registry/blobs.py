@@ -22,7 +22,7 @@ import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Protocol
+from typing import Any, BinaryIO, Protocol
 
 from brass._digest import CHUNK, sha256_file
 from brass._exceptions import InternalError, NotFound, ValidationError
@@ -172,6 +172,22 @@ class _FileWriter:
         self.path.unlink(missing_ok=True)
 
 
+def fetch_verified(source: Any, digest: str, dest: Path, where: str) -> Blob:
+    """Copy ``source`` (anything with ``readinto``) to ``dest``, which appears only once its
+    content has hashed to ``digest``; a corrupt blob is reported and never lands."""
+    fd, name = tempfile.mkstemp(dir=dest.parent, prefix=".fetch-")
+    try:
+        with os.fdopen(fd, "wb") as out:
+            actual, size = copy_hashing(source, out)
+        if actual != digest:
+            raise corrupt(digest, where)
+        os.replace(name, dest)
+    except BaseException:
+        Path(name).unlink(missing_ok=True)
+        raise
+    return Blob(digest, size)
+
+
 class FilesystemBlobStore:
     """Blobs as read-only files under one directory."""
 
@@ -261,17 +277,8 @@ class FilesystemBlobStore:
         return data
 
     def fetch(self, digest: str, dest: Path, where: str) -> Blob:
-        fd, name = tempfile.mkstemp(dir=dest.parent, prefix=".fetch-")
-        try:
-            with os.fdopen(fd, "wb") as out, open(self._existing(digest, where), "rb") as src:
-                actual, size = copy_hashing(src, out)
-            if actual != digest:
-                raise corrupt(digest, where)
-            os.replace(name, dest)
-        except BaseException:
-            Path(name).unlink(missing_ok=True)
-            raise
-        return Blob(digest, size)
+        with open(self._existing(digest, where), "rb") as src:
+            return fetch_verified(src, digest, dest, where)
 
     def digests(self) -> Iterator[str]:
         """Every stored blob (for maintenance and tests)."""

@@ -25,8 +25,8 @@ from .blobs import (
     BlobWriter,
     Data,
     check_digest,
-    copy_hashing,
     corrupt,
+    fetch_verified,
     missing_blob,
     sha256_file,
 )
@@ -149,17 +149,7 @@ class S3BlobStore:
             raise corrupt(digest, where)
 
     def fetch(self, digest: str, dest: Path, where: str) -> Blob:
-        fd, name = tempfile.mkstemp(dir=dest.parent, prefix=".fetch-")
-        try:
-            with os.fdopen(fd, "wb") as out:
-                actual, size = copy_hashing(_Readable(self._body(digest, where)), out)
-            if actual != digest:
-                raise corrupt(digest, where)
-            os.replace(name, dest)
-        except BaseException:
-            Path(name).unlink(missing_ok=True)
-            raise
-        return Blob(digest, size)
+        return fetch_verified(_Readable(self._body(digest, where)), digest, dest, where)
 
 
 class _Readable:
