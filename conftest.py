@@ -4,10 +4,12 @@ real Redis for unit tests of components that use one."""
 
 from __future__ import annotations
 
+import io
 import os
 import signal
 import subprocess
 import sys
+import tarfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -57,6 +59,17 @@ class Platform:
     def http(self) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=60,
                             headers={"authorization": f"Bearer {self.token}"})
+
+    def push_tree(self, root: Path, name: str) -> int:
+        """Upload the folder ``root`` as a new version of dataset ``name`` (one tar, the
+        way ``PUT /v1/datasets/{ns}/{name}`` takes it); the version number."""
+        body = io.BytesIO()
+        with tarfile.open(fileobj=body, mode="w") as archive:
+            archive.add(root, arcname=".")
+        with self.http() as http:
+            answer = http.put(f"/v1/datasets/{name}", content=body.getvalue())
+        assert answer.status_code == 200, answer.text
+        return int(answer.json()["version"])
 
     def live_workers(self, service: str) -> list[str]:
         with self.http() as http:

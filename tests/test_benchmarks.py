@@ -4,8 +4,6 @@ checks on submitted results."""
 
 from __future__ import annotations
 
-import io
-import tarfile
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +27,6 @@ from brass_datasets.runner import BenchmarkRunner, RunOptions, submit_result
 FILTER = "brass/pointcloud_filter@1.0"
 
 
-def _push_tree(platform: Any, root: Path, name: str) -> int:
-    body = io.BytesIO()
-    with tarfile.open(fileobj=body, mode="w") as archive:
-        archive.add(root, arcname=".")
-    with platform.http() as http:
-        answer = http.put(f"/v1/datasets/{name}", content=body.getvalue())
-    assert answer.status_code == 200, answer.text
-    return int(answer.json()["version"])
-
-
 def _failing_benchmark(platform: Any, tmp_path: Path) -> str:
     """Three crop cases of a test task; the middle one has box_min > box_max, which the
     filter refuses with a 422."""
@@ -56,7 +44,7 @@ def _failing_benchmark(platform: Any, tmp_path: Path) -> str:
         write_case(root, f"c{case}", {"point_cloud": ("PointCloud", PointCloud(xyz=xyz)),
                                       "box_min": ("Vector", low), "box_max": ("Vector", high),
                                       "organized": ("Bool", False)}, {"kept": kept})
-    version = _push_tree(platform, root, "bench-tests/crop_with_failures")
+    version = platform.push_tree(root, "bench-tests/crop_with_failures")
     return f"bench-tests/crop_with_failures@{version}"
 
 

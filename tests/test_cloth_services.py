@@ -5,8 +5,6 @@ input over plain HTTP."""
 
 from __future__ import annotations
 
-import io
-import tarfile
 from pathlib import Path
 from typing import Any
 
@@ -28,16 +26,11 @@ RECONFIGURE = "brass/cloth_reconfigure"
 def articles(platform: Any, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, list]:
     root: Path = tmp_path_factory.mktemp("cloth_articles")
     records = write_sample_library(root)
-    buffer = io.BytesIO()
-    with tarfile.open(fileobj=buffer, mode="w") as archive:
-        archive.add(root, arcname=".")
-    with platform.http() as http:
-        response = http.put("/v1/datasets/cloth/sample_articles", content=buffer.getvalue())
-    assert response.status_code == 200, response.text
+    version = platform.push_tree(root, "cloth/sample_articles")
     for service in (DISAMBIGUATION, RECONFIGURE):
         wait_for(lambda s=service: platform.live_workers(f"{s}@1.0.0"), 90,
                  what=f"the bundled {service} worker")
-    return f"cloth/sample_articles@{response.json()['version']}", records
+    return f"cloth/sample_articles@{version}", records
 
 
 def test_a_robot_run_is_disambiguated_planned_and_located(platform, articles):

@@ -9,7 +9,10 @@ A benchmark dataset is a Brass dataset laid out as::
 The spec names the task (the leaderboard's key), the service method every case calls,
 and the metrics: each compares one output of a case with one value of its truth, and is
 averaged over *all* cases, a failed case counting as the metric's ``failure_value``, so
-failures are never dropped from the denominator.
+failures are never dropped from the denominator. The set metrics (precision, recall,
+F-score of a list output against a list in the truth, e.g. the labels recognised in a
+scene) are pooled instead: matches, answers and truths are summed over the cases before
+the ratio is taken, a failed case answering nothing.
 """
 
 from __future__ import annotations
@@ -40,6 +43,14 @@ class MetricKind(str, Enum):
     EXACT_MATCH = "exact_match"        # 1 when the output equals the truth, else 0
     ABSOLUTE_ERROR = "absolute_error"  # |output - truth|
     SUCCESS_RATE = "success_rate"      # 1 for a case that answered, 0 for a failure
+    PRECISION = "precision"            # pooled: matched / answered (lists as multisets)
+    RECALL = "recall"                  # pooled: matched / expected
+    F_SCORE = "f_score"                # pooled: 2·matched / (answered + expected)
+
+    @property
+    def pooled(self) -> bool:
+        """Set metrics sum their counts over the cases rather than averaging scores."""
+        return self in (MetricKind.PRECISION, MetricKind.RECALL, MetricKind.F_SCORE)
 
 
 class ValueOf(str, Enum):
@@ -48,6 +59,7 @@ class ValueOf(str, Enum):
     VALUE = "value"                    # the output itself (Int, Float, String, ...)
     POINT_COUNT = "point_count"        # the finite points of a PointCloud
     LENGTH = "length"                  # the number of items of a T[...] output
+    FIRST = "first"                    # the first item of a T[...] output (None if empty)
 
 
 class MetricSpec(BaseModel):
@@ -75,6 +87,10 @@ class MetricSpec(BaseModel):
         if self.kind is not MetricKind.SUCCESS_RATE and not (self.output and self.truth):
             raise ValueError(f"metric {self.name!r} ({self.kind.value}) needs 'output' and "
                              "'truth'")
+        if self.kind.pooled and (self.of is not ValueOf.VALUE or self.failure_value is not None):
+            raise ValueError(f"metric {self.name!r} ({self.kind.value}) compares a whole list "
+                             "output with a list in the truth: no 'of', and no "
+                             "'failure_value' (a failed case answers nothing)")
         if self.kind is MetricKind.ABSOLUTE_ERROR and self.failure_value is None:
             raise ValueError(f"metric {self.name!r}: an absolute error needs "
                              "'failure_value', the error a failed case counts as")

@@ -4,13 +4,18 @@
 ``brass/pointcloud_crop_bench`` (task ``pointcloud-crop``): the bundled
 ``brass/pointcloud_filter``'s ``crop`` on seeded random clouds, unorganized and organized
 with missing (NaN) points; the truth is the number of valid points inside the box (kept)
-and outside it (removed), counted here independently of the filter's code. The recognition
-and cloth benchmarks belong to those services' issues.
+and outside it (removed), counted here independently of the filter's code.
+
+The other bundled benchmarks, and the data datasets they map, come from the service
+packages that define them (``BUNDLED_PROVIDERS``: a module with a ``bundled_datasets()``),
+registered when the package is installed.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
+import logging
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,6 +29,8 @@ from brass._references import DatasetRef
 from brass._resources import dataset_tree
 
 from .benchmark import BenchmarkSpec, MetricKind, MetricSpec, ValueOf, write_case, write_spec
+
+log = logging.getLogger("brass.datasets")
 
 CROP_BENCH = "brass/pointcloud_crop_bench"
 CROP_POINTS = 2000
@@ -81,18 +88,35 @@ def write_crop_benchmark(root: Path, cases: int = 12, seed: int = 8) -> Benchmar
 
 
 @dataclass(frozen=True)
-class BundledBenchmark:
+class BundledDataset:
+    """A dataset ``brass up`` registers: ``write`` puts its files in an empty folder; a
+    benchmark dataset also has its ``spec``."""
+
     dataset: str
-    write: Callable[[Path], BenchmarkSpec]
-    spec: Callable[[], BenchmarkSpec]
+    write: Callable[[Path], Any]
+    spec: Callable[[], BenchmarkSpec] | None = None
 
 
-BUNDLED_BENCHMARKS = (BundledBenchmark(CROP_BENCH, write_crop_benchmark, crop_spec),)
+#: Modules of service packages that bundle datasets (skipped when not installed).
+BUNDLED_PROVIDERS = ("brass_cloth_disambiguation.benchmark",)
+
+
+def bundled_datasets() -> list[BundledDataset]:
+    """Every bundled dataset of the installed packages, the crop benchmark first."""
+    found = [BundledDataset(CROP_BENCH, write_crop_benchmark, crop_spec)]
+    for module_name in BUNDLED_PROVIDERS:
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            log.info("bundled datasets of %s skipped: not installed (%s)", module_name, exc)
+            continue
+        found += module.bundled_datasets()
+    return found
 
 
 def bundled_specs() -> dict[str, BenchmarkSpec]:
     """The bundled benchmarks' specs, by task."""
-    return {s.task: s for s in (b.spec() for b in BUNDLED_BENCHMARKS)}
+    return {s.task: s for s in (b.spec() for b in bundled_datasets() if b.spec is not None)}
 
 
 def _digests(root: Path) -> dict[str, str]:
@@ -101,10 +125,10 @@ def _digests(root: Path) -> dict[str, str]:
 
 
 def register_bundled_benchmarks(store: Any) -> list[str]:
-    """Push each bundled benchmark whose files differ from its dataset's head (a DatasetStore
+    """Push each bundled dataset whose files differ from its dataset's head (a DatasetStore
     of the registry); the datasets that got a new version."""
     pushed = []
-    for bundled in BUNDLED_BENCHMARKS:
+    for bundled in bundled_datasets():
         with tempfile.TemporaryDirectory(prefix="brass-bench-") as tmp:
             root = Path(tmp)
             bundled.write(root)
@@ -114,7 +138,7 @@ def register_bundled_benchmarks(store: Any) -> list[str]:
             except NotFound:
                 current = {}
             if current != _digests(root):
-                store.push_directory(root, bundled.dataset, "bundled benchmark dataset",
+                store.push_directory(root, bundled.dataset, "bundled dataset",
                                      "brass", public=True)
                 pushed.append(bundled.dataset)
     return pushed

@@ -100,8 +100,7 @@ def check_service_result(store: Any, task: str, result: ServiceResult) -> list[M
     if result.failed != sum(not o.ok for o in result.outcomes):
         raise BenchmarkError("'failed' differs from the failed outcomes")
     for metric in spec.select(list(result.metrics)):
-        expected = aggregate(metric, [o.scores.get(metric.name) if o.ok else None
-                                      for o in result.outcomes])
+        expected = aggregate(metric, result.outcomes)
         if not math.isclose(result.metrics[metric.name], expected, rel_tol=TOLERANCE,
                             abs_tol=TOLERANCE):
             raise BenchmarkError(f"metric {metric.name!r}: {result.metrics[metric.name]} is "

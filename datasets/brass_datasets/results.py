@@ -37,6 +37,9 @@ class CaseOutcome(_Model):
     ok: bool
     latency_ms: float | None = None
     scores: dict[str, float] = Field(default_factory=dict)
+    # per set metric: [matched, answered, expected] (kept for failed cases too)
+    counts: dict[str, Annotated[list[int], Field(min_length=3, max_length=3)]] = Field(
+        default_factory=dict)
     error: CaseError | None = None
     worker: str | None = None
 

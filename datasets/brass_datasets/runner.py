@@ -44,7 +44,7 @@ from .benchmark import (
 )
 from .errors import BenchmarkError
 from .journal import RunJournal, run_key
-from .metrics import aggregate, score_case
+from .metrics import aggregate, case_counts, score_case
 from .results import CaseError, CaseOutcome, LatencySummary, MachineInfo, ServiceResult
 
 ProgressHook = Callable[[int, int], None]   # (cases done, cases in all)
@@ -86,6 +86,19 @@ def machine_info(gateway: str) -> MachineInfo:
                        gateway=gateway)
 
 
+def _failed_counts(pooled: list[MetricSpec], truth: dict[str, Any]) -> dict[str, list[int]]:
+    """A failed case's set-metric counts: it answered nothing, its truths still count (a
+    truth.json without the metric's key leaves the metric out, and the run's aggregate
+    names the case)."""
+    out = {}
+    for metric in pooled:
+        try:
+            out[metric.name] = case_counts(metric, None, truth)
+        except BenchmarkError:
+            continue
+    return out
+
+
 def _case_error(exc: BaseException) -> CaseError:
     if isinstance(exc, BrassError):
         return CaseError(type=type(exc).__name__, status=exc.status, message=exc.message)
@@ -118,10 +131,12 @@ class BenchmarkRunner:
         case_dir = folder / CASES_FOLDER / case
         inputs = decode((case_dir / INPUTS_FILE).read_bytes(), Encoding.BINARY)
         truth = json.loads((case_dir / TRUTH_FILE).read_text())
+        pooled = [m for m in metrics if m.kind.pooled]
         if not isinstance(inputs, dict):
-            return CaseOutcome(case=case, ok=False, error=CaseError(
-                type="BenchmarkError", status=422,
-                message=f"{INPUTS_FILE} holds {type(inputs).__name__}, not a map of inputs"))
+            return CaseOutcome(case=case, ok=False, counts=_failed_counts(pooled, truth),
+                               error=CaseError(type="BenchmarkError", status=422,
+                                               message=f"{INPUTS_FILE} holds "
+                                               f"{type(inputs).__name__}, not a map of inputs"))
         service = method.service
         started = time.perf_counter()
         try:
@@ -132,11 +147,13 @@ class BenchmarkRunner:
                                       response.status_code,
                                       response.headers.get("x-brass-version"))
             scores = {m.name: score_case(m, result.outputs, truth) for m in metrics}
+            counts = {m.name: case_counts(m, result.outputs, truth) for m in pooled}
         except Exception as exc:  # every failure is an outcome, whatever raised it
             return CaseOutcome(case=case, ok=False, error=_case_error(exc),
+                               counts=_failed_counts(pooled, truth),
                                latency_ms=(time.perf_counter() - started) * 1000)
         return CaseOutcome(case=case, ok=True, latency_ms=latency_ms, scores=scores,
-                           worker=result.meta.get("worker"))
+                           counts=counts, worker=result.meta.get("worker"))
 
     # -- the run
     def run(self) -> RunReport:
@@ -192,8 +209,7 @@ class BenchmarkRunner:
             task=spec.task, service=proxy.ref.qualified_name, service_version=version,
             method=spec.method, dataset=ref.qualified_name,
             dataset_version=int(manifest["version"]),
-            metrics={m.name: aggregate(m, [o.scores.get(m.name) if o.ok else None
-                                           for o in outcomes]) for m in selected},
+            metrics={m.name: aggregate(m, outcomes) for m in selected},
             cases=len(outcomes), failed=sum(not o.ok for o in outcomes), outcomes=outcomes,
             latency=latency_summary([o.latency_ms for o in outcomes
                                      if o.ok and o.latency_ms is not None]),

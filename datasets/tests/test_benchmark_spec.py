@@ -20,11 +20,11 @@ from brass_datasets.benchmark import (
 from brass_datasets.bundled import bundled_specs, crop_spec, write_crop_benchmark
 from brass_datasets.errors import BenchmarkError
 from brass_datasets.leaderboard import build_leaderboard
-from brass_datasets.metrics import aggregate, score_case
+from brass_datasets.metrics import aggregate, case_counts, score_case
 from brass_datasets.page import leaderboard_html
 from brass_datasets.plot import metric_plot_svg
 from brass_datasets.protocol import Direction
-from brass_datasets.results import MetricInfo, ProtocolResult, StoredResult
+from brass_datasets.results import CaseOutcome, MetricInfo, ProtocolResult, StoredResult
 
 KEPT = MetricSpec(name="kept", kind=MetricKind.EXACT_MATCH, output="point_cloud",
                   of=ValueOf.POINT_COUNT, truth="kept")
@@ -49,15 +49,59 @@ def test_scores_of_one_case() -> None:
         score_case(KEPT, {"removed": 1}, {"kept": 2})
 
 
+def _outcomes(scores: list[float | None], name: str) -> list[CaseOutcome]:
+    return [CaseOutcome(case=f"{i:03d}", ok=s is not None,
+                        scores={} if s is None else {name: s}) for i, s in enumerate(scores)]
+
+
 def test_failures_count_in_the_mean() -> None:
-    assert aggregate(KEPT, [1.0, None, 1.0, 0.0]) == 0.5
-    assert aggregate(ERROR, [0.0, None]) == 50.0
+    assert aggregate(KEPT, _outcomes([1.0, None, 1.0, 0.0], "kept")) == 0.5
+    assert aggregate(ERROR, _outcomes([0.0, None], "err")) == 50.0
     assert ERROR.direction is Direction.LOWER_IS_BETTER
+
+
+LABELS = {kind: MetricSpec(name=kind.value, kind=kind, output="labels", truth="labels")
+          for kind in (MetricKind.PRECISION, MetricKind.RECALL, MetricKind.F_SCORE)}
+
+
+def test_set_metrics_compare_lists_as_multisets() -> None:
+    f_score = LABELS[MetricKind.F_SCORE]
+    # two bananas found where the scene has one: one match, one false positive
+    assert case_counts(f_score, {"labels": ["banana", "banana", "mug"]},
+                       {"labels": ["banana", "mug", "pear"]}) == [2, 3, 3]
+    assert case_counts(f_score, None, {"labels": ["a", "b"]}) == [0, 0, 2]
+    assert score_case(LABELS[MetricKind.PRECISION], {"labels": ["a", "x"]},
+                      {"labels": ["a"]}) == 0.5
+    assert score_case(LABELS[MetricKind.RECALL], {"labels": []}, {"labels": []}) == 1.0
+    with pytest.raises(BenchmarkError, match="output 'labels' is str, not a list"):
+        case_counts(f_score, {"labels": "a"}, {"labels": ["a"]})
+
+
+def test_set_metrics_pool_counts_over_cases_and_failures_keep_their_truths() -> None:
+    names = ["precision", "recall", "f_score"]
+    outcomes = [CaseOutcome(case="a", ok=True, counts={n: [2, 2, 2] for n in names}),
+                CaseOutcome(case="b", ok=True, counts={n: [0, 1, 0] for n in names}),
+                CaseOutcome(case="c", ok=False, counts={n: [0, 0, 2] for n in names})]
+    assert aggregate(LABELS[MetricKind.PRECISION], outcomes) == pytest.approx(2 / 3)
+    assert aggregate(LABELS[MetricKind.RECALL], outcomes) == pytest.approx(2 / 4)
+    assert aggregate(LABELS[MetricKind.F_SCORE], outcomes) == pytest.approx(4 / 7)
+    with pytest.raises(BenchmarkError, match=r"case\(s\) \['d'\] have no counts"):
+        aggregate(LABELS[MetricKind.RECALL], [*outcomes, CaseOutcome(case="d", ok=True)])
+
+
+def test_first_item_of_a_list_output() -> None:
+    top = MetricSpec(name="top", kind=MetricKind.EXACT_MATCH, output="articles",
+                     of=ValueOf.FIRST, truth="article")
+    assert score_case(top, {"articles": ["towel", "skirt"]}, {"article": "towel"}) == 1.0
+    assert score_case(top, {"articles": []}, {"article": "towel"}) == 0.0
 
 
 def test_spec_validation_names_the_problem() -> None:
     with pytest.raises(ValueError, match="needs 'failure_value'"):
         MetricSpec(name="e", kind=MetricKind.ABSOLUTE_ERROR, output="a", truth="b")
+    with pytest.raises(ValueError, match="no 'of', and no 'failure_value'"):
+        MetricSpec(name="p", kind=MetricKind.PRECISION, output="a", truth="b",
+                   of=ValueOf.LENGTH)
     with pytest.raises(BenchmarkError, match="benchmark.json: Value error, primary_metric 'x'"):
         parse_spec(crop_spec().model_copy(update={"primary_metric": "x"}).model_dump_json(),
                    "t@1")
@@ -116,11 +160,12 @@ def test_ranking_keeps_each_submitters_best() -> None:
 
 def test_bundled_benchmarks_register_once(tmp_path: Path) -> None:
     from brass._references import DatasetRef
-    from brass_datasets.bundled import CROP_BENCH, register_bundled_benchmarks
+    from brass_datasets.bundled import CROP_BENCH, bundled_datasets, register_bundled_benchmarks
     from brass_registry.datasets import open_dataset_store
 
     store = open_dataset_store(tmp_path / "datasets")
-    assert register_bundled_benchmarks(store) == [CROP_BENCH]
+    assert register_bundled_benchmarks(store) == [b.dataset for b in bundled_datasets()]
+    assert CROP_BENCH in [b.dataset for b in bundled_datasets()]
     assert register_bundled_benchmarks(store) == []  # a second 'brass up' adds no version
     version = store.resolve(DatasetRef.parse(CROP_BENCH))
     assert version.version == 1 and len(case_ids(list(version.files), CROP_BENCH)) == 12
