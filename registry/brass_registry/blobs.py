@@ -19,6 +19,7 @@ import os
 import re
 import tempfile
 import threading
+from collections import OrderedDict
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -188,13 +189,57 @@ def fetch_verified(source: Any, digest: str, dest: Path, where: str) -> Blob:
     return Blob(digest, size)
 
 
+Signature = tuple[int, int, int, int]
+
+
+def signature(st: os.stat_result) -> Signature:
+    """What changes when a file's content may have: inode, size, mtime and ctime (a write
+    moves mtime, a chmod or a rename ctime)."""
+    return (st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+class VerifiedFiles:
+    """Local files known to hold their digest: each is hashed once and trusted again while
+    its signature is unchanged, so rereading a verified blob costs a ``stat``, not a hash.
+    The most recent ``limit`` files are remembered."""
+
+    def __init__(self, limit: int = 200_000) -> None:
+        self.limit = limit
+        self._known: OrderedDict[str, Signature] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def remember(self, digest: str, st: os.stat_result) -> None:
+        with self._lock:
+            self._known[digest] = signature(st)
+            self._known.move_to_end(digest)
+            while len(self._known) > self.limit:
+                self._known.popitem(last=False)
+
+    def known(self, digest: str, st: os.stat_result) -> bool:
+        """Whether the file ``st`` describes was verified as ``digest`` and is unchanged."""
+        with self._lock:
+            return self._known.get(digest) == signature(st)
+
+    def holds(self, path: Path, digest: str) -> bool:
+        """Whether ``path`` holds ``digest``: hashed unless known and unchanged."""
+        st = path.stat()
+        if self.known(digest, st):
+            return True
+        if sha256_file(path) != digest:
+            return False
+        self.remember(digest, st)
+        return True
+
+
 class FilesystemBlobStore:
-    """Blobs as read-only files under one directory."""
+    """Blobs as read-only files under one directory. Blobs this process stored or has read
+    and checked are not hashed again on later reads while their files are unchanged."""
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = Path(root)
         self._tmp = self.root / ".tmp"
         self._tmp_made = False
+        self.verified = VerifiedFiles()
 
     @property
     def tmp(self) -> Path:
@@ -231,6 +276,7 @@ class FilesystemBlobStore:
         except FileNotFoundError:  # the first blob of its shard
             target.parent.mkdir(exist_ok=True)
             os.replace(tmp, target)
+        self.verified.remember(digest, os.stat(target))
 
     def put_file(self, path: Path) -> Blob:
         """Store a file's content (read once: hashed while it is copied)."""
@@ -263,17 +309,22 @@ class FilesystemBlobStore:
         return path
 
     def verify(self, digest: str, where: str) -> None:
-        if sha256_file(self._existing(digest, where)) != digest:
+        path = self._existing(digest, where)
+        if sha256_file(path) != digest:
             raise corrupt(digest, where)
+        self.verified.remember(digest, path.stat())
 
     def read(self, digest: str, where: str) -> bytes:
         try:
             with open(self.path(digest), "rb") as f:
+                st = os.fstat(f.fileno())
                 data = f.read()
         except FileNotFoundError:
             raise missing_blob(digest, where) from None
-        if hashlib.sha256(data).hexdigest() != digest:
-            raise corrupt(digest, where)
+        if not self.verified.known(digest, st):
+            if hashlib.sha256(data).hexdigest() != digest:
+                raise corrupt(digest, where)
+            self.verified.remember(digest, st)
         return data
 
     def fetch(self, digest: str, dest: Path, where: str) -> Blob:

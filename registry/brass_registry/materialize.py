@@ -14,11 +14,10 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-import threading
 from pathlib import Path
 from typing import Protocol
 
-from .blobs import BlobStore, corrupt, sha256_file
+from .blobs import BlobStore, VerifiedFiles, corrupt
 from .datasets import DatasetVersion, FileEntry
 
 COMPLETE = ".brass-complete"
@@ -28,19 +27,13 @@ class Materializer(Protocol):
     def materialize(self, version: DatasetVersion) -> Path: ...
 
 
-def _signature(path: Path) -> tuple[int, int, int]:
-    st = path.stat()
-    return (st.st_ino, st.st_size, st.st_mtime_ns)
-
-
 class LocalMaterializer:
     def __init__(self, blobs: BlobStore, cache: str | os.PathLike[str]) -> None:
         self.blobs = blobs
         self.cache = Path(cache)
         self.blob_cache = self.cache / "blobs"
         self.cache.mkdir(parents=True, exist_ok=True)
-        self._verified: dict[str, tuple[int, int, int]] = {}
-        self._lock = threading.Lock()
+        self._verified = VerifiedFiles()
 
     def path_of(self, version: DatasetVersion) -> Path:
         return self.cache / "trees" / version.namespace / version.name / str(version.version)
@@ -79,29 +72,15 @@ class LocalMaterializer:
     def _verified_blob(self, digest: str, where: str) -> Path:
         local = self.blobs.local_path(digest)
         if local is not None:
-            if not self._check(local, digest):
+            if not self._verified.holds(local, digest):
                 raise corrupt(digest, where)
             return local
         cached = self.blob_cache / digest[:2] / digest
-        if cached.exists() and not self._check(cached, digest):
+        if cached.exists() and not self._verified.holds(cached, digest):
             cached.unlink()  # our own download went bad: fetch it again
         if not cached.exists():
             cached.parent.mkdir(parents=True, exist_ok=True)
             self.blobs.fetch(digest, cached, where)  # verified on the way in
             os.chmod(cached, 0o444)
-            with self._lock:
-                self._verified[digest] = _signature(cached)
+            self._verified.remember(digest, cached.stat())
         return cached
-
-    def _check(self, path: Path, digest: str) -> bool:
-        """Whether ``path`` holds ``digest``: hashed the first time, and again only if the
-        file changed since."""
-        signature = _signature(path)
-        with self._lock:
-            if self._verified.get(digest) == signature:
-                return True
-        if sha256_file(path) != digest:
-            return False
-        with self._lock:
-            self._verified[digest] = signature
-        return True
