@@ -10,17 +10,23 @@ from its pid file instead.
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
+import sys
 import time
-from collections.abc import Callable
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import httpx
 
 MARKER = "BRASS_BENCH_RUN"
+HERE = Path(__file__).resolve().parent
 
 
 def wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
@@ -111,3 +117,65 @@ def stop_all(run_id: str, leaders: list[subprocess.Popen[bytes]],
         except ProcessLookupError:
             pass
     return left
+
+
+@dataclass
+class BrassUp:
+    """A running ``brass up`` of a benchmark: its URL and token, the environment to run
+    clients in (``BRASS_URL`` and ``BRASS_TOKEN`` set), and the run's id and leaders, to
+    which a benchmark may add processes of its own (a baseline server) for the same
+    clean-up."""
+
+    url: str
+    token: str
+    home: Path
+    env: dict[str, str]
+    run_id: str
+    leaders: list[subprocess.Popen[bytes]]
+
+    @property
+    def auth(self) -> dict[str, str]:
+        return {"authorization": f"Bearer {self.token}"}
+
+
+def bench_env(home: Path, run_id: str, **extra: str) -> dict[str, str]:
+    """The environment of a benchmark's processes: a home of their own, the run marker,
+    ``bench/`` importable, and none of the caller's Brass connection settings."""
+    env = {**os.environ, MARKER: run_id, "BRASS_HOME": str(home),
+           "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]),
+           **extra}
+    for key in ("BRASS_URL", "BRASS_TOKEN", "BRASS_REDIS_URL", "BRASS_BLOB_STORE"):
+        env.pop(key, None)
+    return env
+
+
+@contextmanager
+def brass_up(tmp: Path, *args: str, env: dict[str, str] | None = None, port: int = 0,
+             home: Path | None = None) -> Iterator[BrassUp]:
+    """``brass up ARGS`` with its home under ``tmp`` (or ``home``) and its log in ``tmp``,
+    ready when this yields; every process of the run stopped (and the payload folder
+    removed) on exit."""
+    home = home or tmp / "home"
+    run_id = uuid.uuid4().hex
+    env = {**bench_env(home, run_id), **(env or {})}
+    log = tmp / "brass-up.log"
+    leaders = [spawn([sys.executable, "-m", "brass._cli", "up", "--port", str(port), *args],
+                     env, log)]
+    try:
+        def ready() -> str | None:
+            if leaders[0].poll() is not None:
+                raise RuntimeError(f"brass up exited: {log.read_text()}")
+            url = (home / "url").read_text().strip() if (home / "url").exists() else ""
+            return url if url and get_ok(f"{url}/readyz") else None
+
+        url = wait_for(ready, 60, "brass up to be ready")
+        token = (home / "token").read_text().strip()
+        yield BrassUp(url, token, home, {**env, "BRASS_URL": url, "BRASS_TOKEN": token},
+                      run_id, leaders)
+    finally:
+        killed = stop_all(run_id, leaders, redis_pid(home / "redis_url"))
+        if killed:
+            print(f"warning: SIGKILLed processes left after SIGTERM: {killed}", file=sys.stderr)
+        from brass._payloads import default_payload_dir
+
+        shutil.rmtree(default_payload_dir(home), ignore_errors=True)

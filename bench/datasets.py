@@ -44,20 +44,17 @@ import sys
 import tempfile
 import threading
 import time
-import uuid
-from collections.abc import Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from bench_procs import MARKER, get_ok, redis_pid, spawn, stop_all, wait_for
+from bench_procs import brass_up, wait_for
 
 import brass
 from brass import Int, Service, String, data_resource, input, output
 from brass._manifest import Runtime
-from brass._payloads import default_payload_dir
 from brass._resources import Change, ChangeKind
 
 HERE = Path(__file__).resolve().parent
@@ -126,36 +123,6 @@ def timed(cmd: list[str], env: dict[str, str]) -> float:
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stdout}\n{done.stderr}")
     return elapsed
-
-
-@contextmanager
-def brass_up(tmp: Path) -> Iterator[tuple[str, str, dict[str, str]]]:
-    """URL, token and the environment of a running ``brass up``; stopped on exit."""
-    run_id = uuid.uuid4().hex
-    home = tmp / "home"
-    env = {**os.environ, MARKER: run_id, "BRASS_HOME": str(home),
-           "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
-    for key in ("BRASS_URL", "BRASS_TOKEN", "BRASS_REDIS_URL", "BRASS_BLOB_STORE"):
-        env.pop(key, None)
-    leaders = [spawn([sys.executable, "-m", "brass._cli", "up", "--port", "0", "--no-bundled"],
-                     env, tmp / "brass-up.log")]
-    redis: int | None = None
-    try:
-        def ready() -> str | None:
-            if leaders[0].poll() is not None:
-                raise RuntimeError(f"brass up exited: {(tmp / 'brass-up.log').read_text()}")
-            url = (home / "url").read_text().strip() if (home / "url").exists() else ""
-            return url if url and get_ok(f"{url}/readyz") else None
-
-        url = wait_for(ready, 60, "brass up to be ready")
-        redis = redis_pid(home / "redis_url")
-        token = (home / "token").read_text().strip()
-        yield url, token, {**env, "BRASS_URL": url, "BRASS_TOKEN": token}
-    finally:
-        killed = stop_all(run_id, leaders, redis)
-        if killed:
-            print(f"warning: SIGKILLed processes left after SIGTERM: {killed}", file=sys.stderr)
-        shutil.rmtree(default_payload_dir(home), ignore_errors=True)
 
 
 def load(url: str, token: str, cls: type, name: str, replicas: int) -> None:
@@ -399,7 +366,8 @@ def main() -> int:
             prefix="brass-bench-datasets-", dir=args.tmp)))
         print(f"making a tree of {sizes.files:,} files in {tmp} ...", file=sys.stderr)
         size = make_tree(tmp / "tree", sizes)
-        url, token, env = stack.enter_context(brass_up(tmp))
+        up = stack.enter_context(brass_up(tmp, "--no-bundled"))
+        url, token, env = up.url, up.token, up.env
         print("push, pull and cp -r ...", file=sys.stderr)
         transfers = transfer_rows(tmp, tmp / "tree", size, env)
         print("attach ...", file=sys.stderr)

@@ -35,7 +35,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
@@ -44,13 +43,12 @@ from typing import Any
 
 import httpx
 import numpy as np
-from bench_procs import MARKER, free_port, get_ok, redis_pid, spawn, stop_all, wait_for
+from bench_procs import brass_up, free_port, get_ok, spawn, wait_for
 from bench_services import Echo
 from tqdm import tqdm
 
 import brass
 from brass._codec import Encoding, decode, encode_binary, encode_verbose
-from brass._payloads import default_payload_dir
 
 HERE = Path(__file__).resolve().parent
 SERVICE = "bench/echo@1.0.0"
@@ -83,46 +81,20 @@ class Case:
 @contextmanager
 def servers(tmp: Path, gateways: int = 1) -> Iterator[tuple[str, str, str]]:
     """Baseline URL, Brass URL and Brass token; everything stopped on exit."""
-    run_id = uuid.uuid4().hex
-    home = tmp / "home"
-    env = {**os.environ, MARKER: run_id, "BRASS_HOME": str(home),
-           "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
-    for key in ("BRASS_URL", "BRASS_TOKEN", "BRASS_REDIS_URL"):
-        env.pop(key, None)
-    leaders: list[subprocess.Popen[bytes]] = []
-    redis: int | None = None
-    try:
+    with brass_up(tmp, "--no-bundled", "--gateways", str(gateways)) as up:
         port = free_port()
-        leaders.append(spawn([sys.executable, "-m", "uvicorn", "bench_baseline:app",
-                              "--host", "127.0.0.1", "--port", str(port), "--loop", "uvloop",
-                              "--http", "httptools", "--workers", "1", "--no-access-log",
-                              "--log-level", "warning"], env, tmp / "baseline.log"))
-        leaders.append(spawn([sys.executable, "-m", "brass._cli", "up", "--port", "0",
-                              "--no-bundled", "--gateways", str(gateways)], env,
-                             tmp / "brass-up.log"))
+        up.leaders.append(spawn([sys.executable, "-m", "uvicorn", "bench_baseline:app",
+                                 "--host", "127.0.0.1", "--port", str(port), "--loop",
+                                 "uvloop", "--http", "httptools", "--workers", "1",
+                                 "--no-access-log", "--log-level", "warning"], up.env,
+                                tmp / "baseline.log"))
         baseline = f"http://127.0.0.1:{port}"
         wait_for(lambda: get_ok(f"{baseline}/openapi.json"), 60, "the baseline server")
-
-        def brass_url() -> str | None:
-            if leaders[1].poll() is not None:
-                raise RuntimeError(f"brass up exited: {(tmp / 'brass-up.log').read_text()}")
-            url = (home / "url").read_text().strip() if (home / "url").exists() else ""
-            return url if url and get_ok(f"{url}/readyz") else None
-
-        url = wait_for(brass_url, 60, "brass up to be ready")
-        redis = redis_pid(home / "redis_url")
-        token = (home / "token").read_text().strip()
-        auth = {"authorization": f"Bearer {token}"}
-        with brass.Client(url, token=token) as client:
+        with brass.Client(up.url, token=up.token) as client:
             client.load(brass.build_manifest(Echo, "bench", "echo"), replicas=1)
-        wait_for(lambda: (r := get_ok(f"{url}/v1/workers", headers=auth))
+        wait_for(lambda: (r := get_ok(f"{up.url}/v1/workers", headers=up.auth))
                  and r.json()["workers"].get(SERVICE), 60, f"a worker of {SERVICE}")
-        yield baseline, url, token
-    finally:
-        killed = stop_all(run_id, leaders, redis)
-        if killed:
-            print(f"warning: SIGKILLed processes left after SIGTERM: {killed}", file=sys.stderr)
-        shutil.rmtree(default_payload_dir(home), ignore_errors=True)
+        yield baseline, up.url, up.token
 
 
 def make_cases(quick: bool) -> list[Case]:

@@ -15,13 +15,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -33,44 +30,26 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from bench_pipeline_services import CountPoints  # noqa: E402
-from bench_procs import MARKER, get_ok, redis_pid, spawn, stop_all, wait_for  # noqa: E402
+from bench_procs import brass_up, get_ok, wait_for  # noqa: E402
 from link import LinkEmulator  # noqa: E402
 
 import brass  # noqa: E402
 from brass import Pipeline, PointCloud  # noqa: E402
-from brass._payloads import default_payload_dir  # noqa: E402
 
 BOX = {"box_min": [-2.0, -2.0, 0.5], "box_max": [2.0, 2.0, 1.5], "organized": True}
 
 
 @contextmanager
 def platform(tmp: Path) -> Iterator[tuple[str, str]]:
-    run_id = uuid.uuid4().hex
-    home = tmp / "home"
-    env = {**os.environ, MARKER: run_id, "BRASS_HOME": str(home),
-           "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
-    for key in ("BRASS_URL", "BRASS_TOKEN", "BRASS_REDIS_URL"):
-        env.pop(key, None)
-    leaders: list[subprocess.Popen[bytes]] = []
-    try:
-        leaders.append(spawn([sys.executable, "-m", "brass._cli", "up", "--port", "0"], env,
-                             tmp / "brass-up.log"))
-        url = wait_for(lambda: (home / "url").exists() and get_ok(
-            f"{(home / 'url').read_text().strip()}/readyz") and
-            (home / "url").read_text().strip(), 60, "brass up")
-        token = (home / "token").read_text().strip()
-        with brass.Client(url, token=token) as client:
+    with brass_up(tmp) as up:
+        with brass.Client(up.url, token=up.token) as client:
             client.load(brass.build_manifest(CountPoints, "bench", "count"), replicas=1)
             client.load_pipeline(filter_then_count())
             client.load_pipeline(two_filters())
-        auth = {"authorization": f"Bearer {token}"}
-        wait_for(lambda: (r := get_ok(f"{url}/v1/workers", headers=auth)) and
+        wait_for(lambda: (r := get_ok(f"{up.url}/v1/workers", headers=up.auth)) and
                  {"bench/count@1.0.0", "brass/pointcloud_filter@1.0.0"}
                  <= set(r.json()["workers"]), 60, "the workers")
-        yield url, token
-    finally:
-        stop_all(run_id, leaders, redis_pid(home / "redis_url"))
-        shutil.rmtree(default_payload_dir(home), ignore_errors=True)
+        yield up.url, up.token
 
 
 def filter_then_count() -> brass.PipelineSpec:

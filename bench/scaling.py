@@ -39,17 +39,15 @@ import sys
 import tempfile
 import threading
 import time
-import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from bench_procs import MARKER, free_port, get_ok, redis_pid, spawn, stop_all, wait_for
+from bench_procs import brass_up, free_port, wait_for
 
 import brass
-from brass._payloads import default_payload_dir
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -109,21 +107,12 @@ def build_images() -> None:
 
 @contextmanager
 def platform(home: Path) -> Iterator[tuple[str, str]]:
-    run_id = uuid.uuid4().hex
-    env = {**os.environ, "BRASS_HOME": str(home), MARKER: run_id, "BRASS_DOCKER_CPUS": "1",
-           "BRASS_DOCKER_MEMORY": "2g", "BRASS_MAX_BODY_BYTES": str(64 * 1024 * 1024)}
-    for name in ("BRASS_URL", "BRASS_TOKEN", "BRASS_REDIS_URL"):
-        env.pop(name, None)
-    port = free_port()
-    leader = spawn([sys.executable, "-m", "brass._cli", "up", "--no-bundled", "--port",
-                    str(port)], env, home / "brass-up.log")
-    url = f"http://127.0.0.1:{port}"
+    env = {"BRASS_DOCKER_CPUS": "1", "BRASS_DOCKER_MEMORY": "2g",
+           "BRASS_MAX_BODY_BYTES": str(64 * 1024 * 1024)}
     try:
-        wait_for(lambda: get_ok(f"{url}/readyz"), 60, "brass up")
-        yield url, (home / "token").read_text().strip()
+        with brass_up(home, "--no-bundled", env=env, port=free_port(), home=home) as up:
+            yield up.url, up.token
     finally:
-        stop_all(run_id, [leader], redis_pid(home / "redis_url"))
-        shutil.rmtree(default_payload_dir(home), ignore_errors=True)
         _remove_containers(home)
 
 
