@@ -217,3 +217,47 @@ def two_point_configuration(record: ArticleRecord, left: int, right: int, separa
         warm[:, 1] *= separation / cached_separation
         break
     return solver.solve(grasp, warm_start=warm).positions
+
+
+@dataclass
+class ArticleLibrary:
+    """An article dataset as a service holds it after ``@startup``: the HMM parameters, every
+    article's record and its fast simulator."""
+
+    params: HmmParameters
+    records: dict[str, ArticleRecord]
+    solvers: dict[str, FastSolver]
+
+    @classmethod
+    def read(cls, root: Path) -> ArticleLibrary:
+        records = {name: read_article(root, name) for name in article_names(root)}
+        return cls(read_params(root), records,
+                   {name: fast_solver(record) for name, record in records.items()})
+
+    @property
+    def names(self) -> list[str]:
+        return sorted(self.records)
+
+    def pick(self, names: list[str], where: str = "candidate_articles") -> list[ArticleRecord]:
+        """The records of ``names`` (input ``where``): at least one, none twice, each in the
+        dataset."""
+        if not names:
+            raise ClothInputError(f"input {where!r}: the candidate set is empty; name at "
+                                  f"least one of {self.names}")
+        if len(set(names)) != len(names):
+            raise ClothInputError(f"input {where!r}: {names} names an article twice")
+        unknown = [n for n in names if n not in self.records]
+        if unknown:
+            raise ClothInputError(f"input {where!r}: {unknown} not in the article dataset, "
+                                  f"which holds {self.names}")
+        return [self.records[n] for n in names]
+
+    def get(self, name: str, where: str = "article") -> ArticleRecord:
+        """The record of one article (input ``where``)."""
+        if name not in self.records:
+            raise ClothInputError(f"input {where!r}: {name!r} is not in the article dataset, "
+                                  f"which holds {self.names}")
+        return self.records[name]
+
+    def solver_of(self, record: ArticleRecord) -> FastSolver:
+        return self.solvers[record.name]

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from brass_cloth.article import ArticleSpec, build_article
 from brass_cloth.contour import check_contour
-from brass_cloth.library import ArticleRecord, article_names, fast_solver, read_article, read_params
+from brass_cloth.library import ArticleLibrary
 from brass_cloth.outlines import parse_clothing_type
 
 from brass import (
@@ -33,19 +33,6 @@ from brass import (
 from .hmm import check_heights, disambiguate
 
 
-def candidates(records: dict[str, ArticleRecord], names: list[str]) -> list[ArticleRecord]:
-    if not names:
-        raise ValidationError("input 'candidate_articles': the candidate set is empty; name at "
-                              f"least one of {sorted(records)}")
-    if len(set(names)) != len(names):
-        raise ValidationError(f"input 'candidate_articles': {names} names an article twice")
-    unknown = [n for n in names if n not in records]
-    if unknown:
-        raise ValidationError(f"input 'candidate_articles': {unknown} not in the article "
-                              f"dataset, which holds {sorted(records)}")
-    return [records[n] for n in names]
-
-
 @data_resource("articles", type="binary",
                doc="article dataset: articles/<name>/{article.json,mesh.npz,heights.npy,"
                    "pairs.npz} and params.json (brass_cloth.library)")
@@ -58,10 +45,8 @@ class ClothDisambiguation(Service):
 
     @startup
     def load_articles(self) -> None:
-        root = Path(self.data_resources["articles"].get_file_path_for("/"))
-        self.params = read_params(root)
-        self.records = {name: read_article(root, name) for name in article_names(root)}
-        self.solvers = {name: fast_solver(record) for name, record in self.records.items()}
+        self.library = ArticleLibrary.read(
+            Path(self.data_resources["articles"].get_file_path_for("/")))
 
     @input(Vector, "heights", "height (m) of the article held by one gripper, measured after "
            "the pick-up (left gripper) and after each lowest-point regrasp")
@@ -78,13 +63,13 @@ class ClothDisambiguation(Service):
                      candidate_articles: list[str]) -> tuple[list[str], np.ndarray,
                                                              np.ndarray, dict[str, object]]:
         """The posterior over (article, two-point grasp state) after the observations."""
-        records = candidates(self.records, candidate_articles)
+        records = self.library.pick(candidate_articles)
         measured = check_heights(heights)
         if not contours:
             raise ValidationError("input 'contours': give at least one observed contour")
         observed = [check_contour(c, f"contours[{i}]") for i, c in enumerate(contours)]
-        result = disambiguate(records, measured, observed, self.params,
-                              lambda record: self.solvers[record.name])
+        result = disambiguate(records, measured, observed, self.library.params,
+                              self.library.solver_of)
         ranking = result.ranking
         belief: dict[str, object] = {}
         for name, held in result.held_belief.items():
@@ -98,14 +83,14 @@ class ClothDisambiguation(Service):
     @output(String[...], "articles", "names of the articles in the mapped dataset")
     def list_articles(self) -> list[str]:
         """The candidate articles the mapped dataset holds."""
-        return sorted(self.records)
+        return self.library.names
 
     @input(String, "article", "name of an article in the 'articles' dataset")
     @output(Mesh, "mesh", "the article's two-sided rest mesh")
     @output(Json, "landmarks", "named vertices (shoulders, hips, corners) and configurations")
     def article_mesh(self, article: str) -> tuple[Mesh, dict[str, object]]:
         """An article's mesh, so a client can draw beliefs or choose vertices."""
-        record = candidates(self.records, [article])[0]
+        record = self.library.get(article)
         return (Mesh(vertices=record.mesh.vertices, faces=record.mesh.faces),
                 {"landmarks": record.landmarks,
                  "configurations": {k: list(v) for k, v in record.configurations.items()}})

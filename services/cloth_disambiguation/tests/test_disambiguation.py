@@ -35,7 +35,7 @@ def service(library) -> ClothDisambiguation:
 
 def test_prior_is_uniform_per_article_and_heights_shift_the_belief(library, service):
     _, records = library
-    params = service.params
+    params = service.library.params
     # With an uninformative height model the belief stays the prior: 1/(N_a |A|) per vertex.
     vague = single_grasp_beliefs(records, np.array([0.30]), replace(params, sigma_h=1e6))
     for record in records:
@@ -71,7 +71,7 @@ def test_an_exact_observation_ranks_its_own_grasp_state_near_the_top(library, se
     left, right = (int(v) for v in towel.pairs.pairs[k])
     # The cached pair (lowest on the left, holder on the right) after one transfer.
     separation = float(towel.pairs.separations[k])
-    height = separation / service.params.separation_ratio
+    height = separation / service.library.params.separation_ratio
     contour = configuration_contour(towel.pairs.positions[k], towel.mesh.faces,
                                     np.array([separation / 2, 0.0]))
     _, states, _, _ = service.disambiguate(np.array([0.3, height]), [contour], ["small_towel"])
@@ -112,7 +112,7 @@ def test_generate_article_meshes_a_garment_and_refuses_bad_dimensions(service):
 def test_list_and_mesh_of_articles(service):
     assert service.list_articles() == ["small_skirt", "small_towel"]
     mesh, landmarks = service.article_mesh("small_towel")
-    assert len(mesh.vertices) == service.records["small_towel"].mesh.n_vertices
+    assert len(mesh.vertices) == service.library.records["small_towel"].mesh.n_vertices
     assert "top_corners" in landmarks["configurations"]
 
 

@@ -13,14 +13,7 @@ import numpy as np
 from brass_cloth.admm_solver import FastSolver
 from brass_cloth.contour import check_contour
 from brass_cloth.errors import SimulationDidNotConverge
-from brass_cloth.library import (
-    ArticleRecord,
-    article_names,
-    fast_solver,
-    read_article,
-    read_params,
-    two_point_configuration,
-)
+from brass_cloth.library import ArticleLibrary, ArticleRecord, two_point_configuration
 from brass_cloth.mesh import check_manifold
 from brass_cloth.simulation import ClothSolver, make_grasp
 from brass_cloth.strain import strain_operator
@@ -65,17 +58,12 @@ class ClothReconfigure(Service):
 
     @startup
     def load_articles(self) -> None:
-        root = Path(self.data_resources["articles"].get_file_path_for("/"))
-        self.params = read_params(root)
-        self.records = {name: read_article(root, name) for name in article_names(root)}
-        self.solvers = {name: fast_solver(record) for name, record in self.records.items()}
+        self.library = ArticleLibrary.read(
+            Path(self.data_resources["articles"].get_file_path_for("/")))
         self.thresholds = GraspabilityThresholds()
 
     def _record(self, article: str) -> ArticleRecord:
-        if article not in self.records:
-            raise ValidationError(f"input 'article': {article!r} is not in the article dataset,"
-                                  f" which holds {sorted(self.records)}")
-        return self.records[article]
+        return self.library.get(article)
 
     def _separation(self, record: ArticleRecord, pair: Pair) -> float:
         """The separation a state is held at: the cached one, else the protocol's for a
@@ -85,13 +73,13 @@ class ClothReconfigure(Service):
             if k is not None:
                 return float(record.pairs.separations[k])
         depth = max(record.heights[pair[0], pair[1]], record.heights[pair[1], pair[0]])
-        return float(self.params.separation_ratio * depth)
+        return float(self.library.params.separation_ratio * depth)
 
     def _configuration(self, record: ArticleRecord, pair: Pair,
                        separation: float) -> np.ndarray | None:
         try:
             return two_point_configuration(record, pair[0], pair[1], separation,
-                                           self.solvers[record.name])
+                                           self.library.solver_of(record))
         except SimulationDidNotConverge:
             return None
 
@@ -122,7 +110,7 @@ class ClothReconfigure(Service):
             record.geodesics, self.thresholds)
         separations = [self._separation(record, s) for s in result.states[:-1]]
         end = result.states[-1]
-        separations.append(float(self.params.separation_ratio * record.geodesics[end]))
+        separations.append(float(self.library.params.separation_ratio * record.geodesics[end]))
         return (np.array(result.states, dtype=float).reshape(-1, 2), np.array(separations))
 
     @input(String, "article", "name of an article in the 'articles' dataset")
@@ -146,7 +134,7 @@ class ClothReconfigure(Service):
             raise ValidationError(f"input 'separation': must be ≥ 0 m, got {separation}")
         sep = separation or self._separation(record, current)
         positions = two_point_configuration(record, current[0], current[1], sep,
-                                            self.solvers[record.name])
+                                            self.library.solver_of(record))
         found = locate_grasp_points(positions, record.mesh.faces, sep, nxt, observed)
         points = np.column_stack([found.points, np.zeros(2)])
         return points, [int(i) for i in found.contour_indices]

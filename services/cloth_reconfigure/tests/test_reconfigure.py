@@ -71,7 +71,8 @@ def test_grasp_points_follow_the_alignment_to_the_observed_contour(library, serv
     towel = records[0]
     current = tuple(int(v) for v in towel.pairs.pairs[0])
     separation = float(towel.pairs.separations[0])
-    positions = two_point_configuration(towel, *current, separation, service.solvers[towel.name])
+    positions = two_point_configuration(towel, *current, separation,
+                                        service.library.solver_of(towel))
     goal = towel.configurations["top_corners"]
     # The robot sees the simulated silhouette shifted by 2 cm.
     seen = configuration_contour(positions, towel.mesh.faces,
