@@ -33,6 +33,7 @@ class Client:
         self.url = gateway_url(url)
         self.encoding = Encoding.from_name(encoding)
         self.timeout_s = timeout_s
+        self.transport = transport
         headers = {"user-agent": "brass-python"}
         token = api_token(token)
         if token:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import io
+import json
 import os
 import shutil
 import sys
@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 from urllib.parse import quote
 
+from ._bulk import bulk_connection
 from ._client import Client, _error_of
 from ._digest import CHUNK, sha256_file
 from ._exceptions import InternalError, ValidationError
@@ -106,15 +107,45 @@ def _batches(items: list[LocalFile]) -> list[list[LocalFile]]:
     return out + ([current] if current else [])
 
 
-def _tar(members: list[tuple[str, bytes]]) -> bytes:
-    """A tar of ``(name, content)`` members, built in one piece."""
+def _tar(members: list[tuple[str, bytes]]) -> list[bytes]:
+    """A tar of ``(name, content)`` members, as the parts to send one after the other (the
+    contents are not copied into one piece)."""
     parts: list[bytes] = []
     for name, data in members:
         info = tarfile.TarInfo(name)
         info.size = len(data)
         parts += [info.tobuf(tarfile.USTAR_FORMAT), data,
                   bytes(-len(data) % tarfile.BLOCKSIZE)]
-    return b"".join([*parts, bytes(2 * tarfile.BLOCKSIZE)])
+    return [*parts, bytes(2 * tarfile.BLOCKSIZE)]
+
+
+def _tar_members(view: memoryview) -> Iterator[tuple[str, memoryview]]:
+    """The regular files of a tar held in memory, as slices of it (nothing is copied)."""
+    offset = 0
+    while offset + tarfile.BLOCKSIZE <= len(view):
+        block = bytes(view[offset:offset + tarfile.BLOCKSIZE])
+        if not block.strip(b"\0"):
+            return  # the end-of-archive blocks
+        try:
+            info = tarfile.TarInfo.frombuf(block, "utf-8", "surrogateescape")
+        except tarfile.TarError as exc:
+            raise InternalError(f"pull: the server's answer is not a tar ({exc})") from None
+        start = offset + tarfile.BLOCKSIZE
+        if not info.isfile() or start + info.size > len(view):
+            raise InternalError(f"pull: the server sent {info.name!r}, which is not a "
+                                "complete file")
+        yield info.name, view[start:start + info.size]
+        offset = start + -(-info.size // tarfile.BLOCKSIZE) * tarfile.BLOCKSIZE
+    raise InternalError("pull: the server's answer ended inside the tar")
+
+
+def _write_file(path: Path, data: memoryview) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    try:
+        while data:
+            data = data[os.write(fd, data):]
+    finally:
+        os.close(fd)
 
 
 def _file_chunks(path: Path) -> Iterator[bytes]:
@@ -180,6 +211,23 @@ class DatasetTransfer:
     def __init__(self, client: Client, progress: bool = True) -> None:
         self.client = client
         self.progress = progress
+        self.bulk = bulk_connection(client)
+
+    def _bulk(self, method: str, path: str, parts: list[bytes] | None = None,
+              json_body: Any = None, content_type: str = "application/x-tar") -> Any:
+        """A request with a large body or answer: over the bulk connection when there is
+        one, else through the client; the answer's body as a buffer."""
+        if json_body is not None:
+            parts, content_type = [json.dumps(json_body).encode()], "application/json"
+        if self.bulk is None:
+            return self.client._send(method, path, content=b"".join(parts or []),
+                                     headers={"content-type": content_type}).content
+        return self.bulk.request(method, path, parts or [],
+                                 {"content-type": content_type}).body
+
+    def close(self) -> None:
+        if self.bulk is not None:
+            self.bulk.close()
 
     def _bar(self, total: int, desc: str) -> Any:
         from tqdm import tqdm
@@ -225,7 +273,10 @@ class DatasetTransfer:
                 bar.update(sum(f.size for f in group.files))
                 if on_batch is not None:
                     on_batch(group.uploaded_bytes)
-            _run_all([partial(self._push_group, ref, g) for g in _batches(items)], landed)
+            try:
+                _run_all([partial(self._push_group, ref, g) for g in _batches(items)], landed)
+            finally:
+                self.close()
         body: dict[str, Any] = {"files": {p: {"blob": files[p].digest, "size": files[p].size}
                                           for p in tree}, "message": message}
         if public is not None:
@@ -252,9 +303,7 @@ class DatasetTransfer:
         unique = {f.digest: f for f in hashed}
         absent = [unique[d] for d in self.missing(ref, list(unique))]
         if absent:
-            self.client._send("POST", "/v1/blobs",
-                              content=_tar([(f.digest, contents[f.path]) for f in absent]),
-                              headers={"content-type": "application/x-tar"})
+            self._bulk("POST", "/v1/blobs", _tar([(f.digest, contents[f.path]) for f in absent]))
         return _Pushed(hashed, len(absent), sum(f.size for f in absent))
 
     # -- pull
@@ -283,7 +332,10 @@ class DatasetTransfer:
             partial(self._fetch_one, base, root, b[0]) if b[0].size > LARGE_FILE
             else partial(self._fetch_batch, base, b) for b in _batches(needed)]
         with self._bar(sum(sizes.values()), "pulling") as bar:
-            _run_all(tasks, bar.update)
+            try:
+                _run_all(tasks, bar.update)
+            finally:
+                self.close()
         for paths in wanted.values():
             for extra in paths[1:]:  # identical files: fetched once, copied here
                 shutil.copyfile(paths[0], extra)
@@ -293,23 +345,18 @@ class DatasetTransfer:
                           sum(sizes.values()), skipped)
 
     def _fetch_batch(self, base: str, batch: list[LocalFile]) -> int:
-        response = self.client._send("POST", f"{base}/blobs",
-                                     json={"blobs": [f.digest for f in batch]})
+        body = self._bulk("POST", f"{base}/blobs", json_body={"blobs": [f.digest for f in batch]})
         targets = {f.digest: f.path for f in batch}
-        view = memoryview(response.content)
-        with tarfile.open(fileobj=io.BytesIO(response.content), mode="r:") as archive:
-            for member in archive:
-                if member.name not in targets or not member.isfile():
-                    raise InternalError(f"pull: the server sent {member.name!r}, which was "
-                                        "not asked for")
-                data = view[member.offset_data:member.offset_data + member.size]
-                if hashlib.sha256(data).hexdigest() != member.name:
-                    raise InternalError(f"pull: blob {member.name[:12]} arrived corrupt; "
-                                        "nothing of it was written")
-                # Checked before it is written: no temporary file is needed (a pull cut
-                # short leaves at worst a partial file, which the next pull replaces).
-                with open(targets.pop(member.name), "wb") as out:
-                    out.write(data)
+        for name, data in _tar_members(memoryview(body)):
+            if name not in targets:
+                raise InternalError(f"pull: the server sent {name!r}, which was not asked "
+                                    "for")
+            if hashlib.sha256(data).hexdigest() != name:
+                raise InternalError(f"pull: blob {name[:12]} arrived corrupt; nothing of it "
+                                    "was written")
+            # Checked before it is written: no temporary file is needed (a pull cut short
+            # leaves at worst a partial file, which the next pull replaces).
+            _write_file(targets.pop(name), data)
         if targets:
             raise InternalError(f"pull: the server left out {len(targets)} blob(s)")
         return sum(f.size for f in batch)
