@@ -20,13 +20,11 @@ served is checked against its hash first: a corrupt one is a 500 naming it, neve
 
 from __future__ import annotations
 
-import io
 import mimetypes
 import os
 import tarfile
 import tempfile
 from collections import OrderedDict
-from collections.abc import Iterable
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
@@ -39,6 +37,7 @@ from starlette.concurrency import run_in_threadpool
 from brass._exceptions import BadRequest, NotFound, PayloadTooLarge, ValidationError
 from brass._references import DatasetRef
 from brass._resources import clean_path
+from brass._tar import NotAFile, TarFormatError, tar_members, tar_parts
 
 from .blobs import BlobStore, Data, check_digest, missing, put_chunks
 from .dataset_access import DatasetAccess, NamespaceOwners
@@ -131,35 +130,23 @@ async def _body(request: Request, limit: int) -> bytes:
 def _store_tar(blobs: BlobStore, body: bytes) -> dict[str, int]:
     """Store each member of a tar of blobs named by their SHA-256, each checked against its
     name. Member data is sliced out of the body, not copied."""
-    view, stored, size = memoryview(body), 0, 0
+    stored, size = 0, 0
     try:
-        archive = tarfile.open(fileobj=io.BytesIO(body), mode="r:")  # noqa: SIM115
-    except tarfile.TarError as exc:
-        raise BadRequest(f"blob upload: not a tar archive ({exc})") from None
-    with archive:
-        for member in archive:
-            if not member.isfile():
-                raise ValidationError(f"blob upload: member {member.name!r} is not a file")
-            digest = check_digest(member.name)
-            put_chunks(blobs, digest, [view[member.offset_data:member.offset_data
-                                            + member.size]])
-            stored += 1
-            size += member.size
+        members = list(tar_members(memoryview(body)))
+    except NotAFile as exc:
+        raise ValidationError(f"blob upload: {exc}") from None
+    except TarFormatError as exc:
+        raise BadRequest(f"blob upload: {exc}") from None
+    for name, data in members:
+        put_chunks(blobs, check_digest(name), [data])
+        stored += 1
+        size += len(data)
     return {"stored": stored, "bytes": size}
 
 
-def _tar(members: Iterable[tuple[str, Data]]) -> bytes:
-    """A tar of ``(name, content)`` members, built in one piece."""
-    parts: list[Data] = []
-    for name, data in members:
-        info = tarfile.TarInfo(name)
-        info.size, info.mode = len(data), 0o444
-        parts += [info.tobuf(tarfile.USTAR_FORMAT), data, bytes(-len(data) % tarfile.BLOCKSIZE)]
-    return b"".join([*parts, bytes(2 * tarfile.BLOCKSIZE)])
-
-
-def _tar_of_blobs(blobs: BlobStore, digests: list[str], where: str) -> bytes:
-    return _tar((d, blobs.read(d, f"{where}: blob {d[:12]}")) for d in digests)
+def _tar_of_blobs(blobs: BlobStore, digests: list[str], where: str) -> list[Data]:
+    return tar_parts(((d, blobs.read(d, f"{where}: blob {d[:12]}")) for d in digests),
+                     mode=0o444)
 
 
 def _untar(body: IO[bytes], target: Path) -> None:
@@ -367,8 +354,8 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
         if sum(sizes[d] for d in wanted) > BATCH_LIMIT:
             raise PayloadTooLarge(f"ask for at most {BATCH_LIMIT} bytes of blobs at once; "
                                   "fetch large files with GET .../files/{path}")
-        data = await run_in_threadpool(_tar_of_blobs, store.blobs, wanted, str(found))
-        return Response(data, media_type="application/x-tar",
+        parts = await run_in_threadpool(_tar_of_blobs, store.blobs, wanted, str(found))
+        return Response(b"".join(parts), media_type="application/x-tar",
                         headers={"x-brass-dataset": str(found)})
 
     @router.get("/v1/namespaces/{ns}/owners", summary="The owners of a namespace")

@@ -18,7 +18,6 @@ import json
 import os
 import shutil
 import sys
-import tarfile
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
@@ -34,6 +33,7 @@ from ._digest import CHUNK, sha256_file
 from ._exceptions import InternalError, ValidationError
 from ._references import DatasetRef
 from ._resources import clean_path, dataset_tree
+from ._tar import Data, TarFormatError, tar_members, tar_parts
 
 BATCH_BYTES = 16 * 1024 * 1024   # a tar of small blobs, either way
 BATCH_FILES = 1000
@@ -105,38 +105,6 @@ def _batches(items: list[LocalFile]) -> list[list[LocalFile]]:
         current.append(item)
         size += item.size
     return out + ([current] if current else [])
-
-
-def _tar(members: list[tuple[str, bytes]]) -> list[bytes]:
-    """A tar of ``(name, content)`` members, as the parts to send one after the other (the
-    contents are not copied into one piece)."""
-    parts: list[bytes] = []
-    for name, data in members:
-        info = tarfile.TarInfo(name)
-        info.size = len(data)
-        parts += [info.tobuf(tarfile.USTAR_FORMAT), data,
-                  bytes(-len(data) % tarfile.BLOCKSIZE)]
-    return [*parts, bytes(2 * tarfile.BLOCKSIZE)]
-
-
-def _tar_members(view: memoryview) -> Iterator[tuple[str, memoryview]]:
-    """The regular files of a tar held in memory, as slices of it (nothing is copied)."""
-    offset = 0
-    while offset + tarfile.BLOCKSIZE <= len(view):
-        block = bytes(view[offset:offset + tarfile.BLOCKSIZE])
-        if not block.strip(b"\0"):
-            return  # the end-of-archive blocks
-        try:
-            info = tarfile.TarInfo.frombuf(block, "utf-8", "surrogateescape")
-        except tarfile.TarError as exc:
-            raise InternalError(f"pull: the server's answer is not a tar ({exc})") from None
-        start = offset + tarfile.BLOCKSIZE
-        if not info.isfile() or start + info.size > len(view):
-            raise InternalError(f"pull: the server sent {info.name!r}, which is not a "
-                                "complete file")
-        yield info.name, view[start:start + info.size]
-        offset = start + -(-info.size // tarfile.BLOCKSIZE) * tarfile.BLOCKSIZE
-    raise InternalError("pull: the server's answer ended inside the tar")
 
 
 def _write_file(path: Path, data: memoryview) -> None:
@@ -213,7 +181,7 @@ class DatasetTransfer:
         self.progress = progress
         self.bulk = bulk_connection(client)
 
-    def _bulk(self, method: str, path: str, parts: list[bytes] | None = None,
+    def _bulk(self, method: str, path: str, parts: list[Data] | None = None,
               json_body: Any = None, content_type: str = "application/x-tar") -> Any:
         """A request with a large body or answer: over the bulk connection when there is
         one, else through the client; the answer's body as a buffer."""
@@ -303,7 +271,8 @@ class DatasetTransfer:
         unique = {f.digest: f for f in hashed}
         absent = [unique[d] for d in self.missing(ref, list(unique))]
         if absent:
-            self._bulk("POST", "/v1/blobs", _tar([(f.digest, contents[f.path]) for f in absent]))
+            self._bulk("POST", "/v1/blobs",
+                       tar_parts([(f.digest, contents[f.path]) for f in absent]))
         return _Pushed(hashed, len(absent), sum(f.size for f in absent))
 
     # -- pull
@@ -347,7 +316,11 @@ class DatasetTransfer:
     def _fetch_batch(self, base: str, batch: list[LocalFile]) -> int:
         body = self._bulk("POST", f"{base}/blobs", json_body={"blobs": [f.digest for f in batch]})
         targets = {f.digest: f.path for f in batch}
-        for name, data in _tar_members(memoryview(body)):
+        try:
+            members = list(tar_members(memoryview(body)))
+        except TarFormatError as exc:
+            raise InternalError(f"pull: the server's answer: {exc}") from None
+        for name, data in members:
             if name not in targets:
                 raise InternalError(f"pull: the server sent {name!r}, which was not asked "
                                     "for")
