@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Protocol
 
@@ -21,6 +22,7 @@ from .blobs import BlobStore, VerifiedFiles, corrupt
 from .datasets import DatasetVersion, FileEntry
 
 COMPLETE = ".brass-complete"
+USE_REFRESH_S = 3600.0
 
 
 class Materializer(Protocol):
@@ -34,6 +36,7 @@ class LocalMaterializer:
         self.blob_cache = self.cache / "blobs"
         self.cache.mkdir(parents=True, exist_ok=True)
         self._verified = VerifiedFiles()
+        self._touched: dict[Path, float] = {}
 
     def path_of(self, version: DatasetVersion) -> Path:
         return self.cache / "trees" / version.namespace / version.name / str(version.version)
@@ -42,6 +45,7 @@ class LocalMaterializer:
         """The root of ``version``'s files, built now if no process of this host has yet."""
         target = self.path_of(version)
         if (target / COMPLETE).exists():
+            self._used(target)
             return target / "files"
         target.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=".staging-"))
@@ -60,6 +64,18 @@ class LocalMaterializer:
         finally:
             shutil.rmtree(staging, ignore_errors=True)
         return target / "files"
+
+    def _used(self, target: Path) -> None:
+        """Note that a call attached ``target`` (its marker's mtime, refreshed at most once
+        an hour per process, is what ``brass cache prune`` goes by)."""
+        now = time.monotonic()
+        if now - self._touched.get(target, -USE_REFRESH_S) < USE_REFRESH_S:
+            return
+        self._touched[target] = now
+        try:
+            os.utime(target / COMPLETE)
+        except OSError:  # pruned meanwhile, or not ours to touch: the next build renews it
+            pass
 
     def _link(self, entry: FileEntry, where: str, dest: Path) -> None:
         source = self._verified_blob(entry.blob, where)

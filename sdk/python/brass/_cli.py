@@ -193,9 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("status", help="gateway readiness and live workers").set_defaults(
         func=cmd_status)
 
-    from . import _token_cli
+    from . import _cache_cli, _token_cli
 
     _token_cli.add_parser(sub)
+    _cache_cli.add_parser(sub)
 
     services = sub.add_parser("services", help="list services, or show one's methods")
     services.add_argument("ref", nargs="?", help="ns/name[@version]")
