@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ._config import BrassHome
+from ._dataset_cli import human
 
 _UNITS = {"s": 1, "m": 60, "h": 3600, "d": 86400}
 
@@ -21,14 +22,6 @@ def duration(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r}: expected a duration such as 30s, 15m, "
                                          "12h or 7d")
     return float(match[1]) * _UNITS[match[2] or "s"]
-
-
-def _human(size: float) -> str:
-    for unit in ("B", "KB", "MB", "GB"):
-        if size < 1000 or unit == "GB":
-            return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"
-        size /= 1000
-    return f"{size:.1f} GB"
 
 
 def add_parser(sub: Any) -> None:
@@ -52,8 +45,8 @@ def run(args: argparse.Namespace) -> int:
     if args.verb == "ls":
         now = time.time()
         for tree in cached_trees(folder):
-            print(f"{tree.dataset:50s} {tree.files:>8d} files {_human(tree.bytes):>9s} "
-                  f"(own {_human(tree.own_bytes):>9s})  used {(now - tree.last_used) / 3600:.1f}"
+            print(f"{tree.dataset:50s} {tree.files:>8d} files {human(tree.bytes):>9s} "
+                  f"(own {human(tree.own_bytes):>9s})  used {(now - tree.last_used) / 3600:.1f}"
                   " h ago")
         return 0
     report = prune_cache(folder, args.older_than, dry_run=args.dry_run)
@@ -61,5 +54,5 @@ def run(args: argparse.Namespace) -> int:
     for tree in report.trees:
         print(f"{verb} {tree.dataset}")
     print(f"{verb} {len(report.trees)} version(s), {len(report.staging)} unfinished "
-          f"build(s) and {report.blobs} downloaded blob(s): {_human(report.freed_bytes)}")
+          f"build(s) and {report.blobs} downloaded blob(s): {human(report.freed_bytes)}")
     return 0
