@@ -238,7 +238,7 @@ def test_only_owners_push_others_read_public_datasets(platform, tmp_path, token)
     transfer(platform, bob).pull("alicelab/shared", tmp_path / "bob")  # public: readable
     assert (tmp_path / "bob" / "readme.txt").read_bytes() == b"hello"
     transfer(platform, alice).push(source, "alicelab/private", public=False)
-    with pytest.raises(brass.Forbidden, match="bob may not dataset-read alicelab/private"):
+    with pytest.raises(brass.NotFound, match="dataset alicelab/private does not exist"):
         transfer(platform, bob).pull("alicelab/private", tmp_path / "nope")
     with brass.Client(platform.url, token=bob) as client:
         listed = [d["dataset"] for d in client.get_json("/v1/datasets")["datasets"]]
@@ -270,17 +270,20 @@ def test_read_only_resources_are_materialised_once_and_pinned(platform, tmp_path
                                data_mapping={"models": "lab/kitchen@1"})
     assert service.read("objects/mug.txt") == "mug"
     marker = _cache_tree(platform, "lab/kitchen", 1) / ".brass-complete"
-    built = marker.stat().st_mtime_ns
+    built = marker.stat().st_ino  # a rebuild makes a new marker file
     mug = marker.parent / "files" / "objects" / "mug.txt"
-    assert mug.stat().st_ino == store(platform).blob_path(
-        hashlib.sha256(b"mug").hexdigest()).stat().st_ino  # a hard link, not a copy
+    blob = store(platform).blob_path(hashlib.sha256(b"mug").hexdigest())
+    if mug.stat().st_uid == blob.stat().st_uid:
+        assert mug.stat().st_ino == blob.stat().st_ino  # a hard link, not a copy
+    else:  # a worker of another uid may not hard-link the platform's files: a copy
+        assert mug.read_bytes() == b"mug" and mug.stat().st_mode & 0o222 == 0
     transfer(platform).push(make_tree(tmp_path / "v2", {"objects/cup.txt": b"cup"}),
                             "lab/kitchen")
     for _ in range(3):  # pinned: the new version does not leak in, and nothing is rebuilt
         result = service.describe.call()
         assert result.values()[1] == ["bowl.txt", "mug.txt"]
         assert result.meta["datasets"] == {"models": 1}
-    assert marker.stat().st_mtime_ns == built
+    assert marker.stat().st_ino == built
     latest = platform.connect("brass://test/materialised", data_mapping={"models": "lab/kitchen"})
     assert latest.describe.call().meta["datasets"] == {"models": 2}
 

@@ -5,7 +5,9 @@ that change the instance fail with a statelessness error."""
 from __future__ import annotations
 
 import os
+import shutil
 import signal
+import tempfile
 import threading
 from pathlib import Path
 
@@ -54,11 +56,21 @@ def dataset(platform, tmp_path):
     return push
 
 
-def test_killed_worker_call_is_finished_by_another_once(platform, dataset, tmp_path):
+@pytest.fixture()
+def worker_writable():
+    """A folder workers can write to even when they run as another user (not under
+    pytest's 0700 temporary folder)."""
+    folder = Path(tempfile.mkdtemp(prefix="brass-test-"))
+    folder.chmod(0o777)
+    yield folder
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_killed_worker_call_is_finished_by_another_once(platform, dataset, worker_writable):
     log = dataset("test/failover_log", {"README": "records"})
     platform.load(Recorder, "test/recorder", replicas=2)
     service = platform.connect("brass://test/recorder", data_mapping={"log": log})
-    pid_file = tmp_path / "pid"
+    pid_file = worker_writable / "pid"
     result: dict[str, object] = {}
 
     def call() -> None:

@@ -171,7 +171,8 @@ def leaderboard_router(store: Any, results_dataset: str = RESULTS_DATASET) -> AP
             if not ref.is_exact:
                 raise BenchmarkError(f"service_version {body.service_version!r}: give the "
                                      "exact version that ran (1.2.3)")
-            await gateway(request).catalog.resolve(ref)   # NotFound for an unknown version
+            # NotFound for an unknown version, or a private service the submitter cannot see
+            await gateway(request).catalog.resolve(ref, identity)
             metrics = await run_in_threadpool(check_service_result, store, task, body)
         else:
             metrics = check_protocol_result(task, body)

@@ -174,10 +174,10 @@ def _install_routes(app: FastAPI, state: Any) -> None:
     @app.get("/v1/services", tags=["services"], summary="List services and their versions")
     async def list_services(request: Request) -> dict[str, Any]:
         s = state()
-        authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
-                  "services")
+        who = authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
+                        "services")
         out = []
-        for name in await s.catalog.services():
+        for name in await s.catalog.visible_services(who):
             versions = sorted(await s.catalog.manifests(name))
             out.append({"service": name, "versions": [str(v) for v in versions]})
         return {"services": out}
@@ -186,11 +186,10 @@ def _install_routes(app: FastAPI, state: Any) -> None:
     async def service_versions(ns: str, name: str, request: Request) -> dict[str, Any]:
         s = state()
         ref = ServiceRef.parse(f"{ns}/{name}")
-        authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
-                  ref.qualified_name)
+        who = authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
+                        ref.qualified_name)
+        await s.catalog.resolve(ref, who)  # the 404 of unknown (or invisible) services
         manifests = await s.catalog.manifests(ref.qualified_name)
-        if not manifests:
-            await s.catalog.resolve(ref)  # raises the 404 listing known services
         return {"service": ref.qualified_name,
                 "versions": [manifests[v].public_view() for v in sorted(manifests)]}
 
@@ -200,9 +199,9 @@ def _install_routes(app: FastAPI, state: Any) -> None:
                                request: Request) -> dict[str, Any]:
         s = state()
         ref = ServiceRef.parse(f"{ns}/{name}@{version}")
-        authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
-                  ref.qualified_name)
-        return (await s.catalog.resolve(ref)).public_view()
+        who = authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
+                        ref.qualified_name)
+        return (await s.catalog.resolve(ref, who)).public_view()
 
     @app.post(CALL_PATH, tags=["calls"],
               summary="Call a method",
@@ -229,12 +228,14 @@ def _install_routes(app: FastAPI, state: Any) -> None:
     @app.get("/v1/workers", tags=["operations"], summary="Live workers per service version")
     async def live_workers(request: Request) -> dict[str, Any]:
         s = state()
-        authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
-                  "workers")
+        who = authorize(await s.identify(request.headers.get("authorization")), Action.CALL,
+                        "workers")
         out: dict[str, list[str]] = {}
         since = time.time() * 1000 - LIVENESS_WINDOW_MS
         async for key in s.redis.scan_iter(match=_keys.workers("*")):
             service = key.decode()[len(_keys.workers("")):]
+            if not await s.catalog.visible(who, service.partition("@")[0]):
+                continue
             await s.redis.zremrangebyscore(key, "-inf", since - STALE_WORKER_MS)
             live = await s.redis.zrangebyscore(key, since, "+inf")
             if live:

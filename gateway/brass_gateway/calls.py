@@ -1,6 +1,7 @@
 """``POST /v1/services/{ns}/{name}/{version}/{method}``: one call through the gateway.
 
-Decode (400), authorize (401/403), resolve the version (404 listing what exists), validate
+Decode (400), authorize (401/403), resolve the version (404 listing what exists; a private
+service the caller may not see is a 404 like an unknown one), validate
 every input against its declared type (422 naming it), resolve the data mapping, hand the
 request to the broker (503 without live workers, 504 past the deadline), and answer in the
 encoding the client asked for.
@@ -18,9 +19,10 @@ from fastapi import Request, Response
 
 from brass import _keys
 from brass._codec import Encoding, decode, decode_binary, encode, encode_binary
-from brass._exceptions import BadRequest, Forbidden, NotFound, PayloadTooLarge, ValidationError
+from brass._exceptions import BadRequest, NotFound, PayloadTooLarge, ValidationError
 from brass._manifest import MethodManifest, RuntimeKind, ServiceManifest
 from brass._payloads import INLINE_LIMIT
+from brass._peer import MAX_CALL_DEPTH
 from brass._pipeline import PipelineSpec
 from brass._references import DatasetRef, ServiceRef
 from brass_registry.dataset_access import DatasetAccess, NamespaceOwners
@@ -159,12 +161,7 @@ async def resolve_mapping(state: GatewayState, manifest: ServiceManifest, mappin
         ref = DatasetRef.parse(target)
         writable = declared[name].writable
         assert access is not None
-        try:
-            await access.read(identity, str(ref))
-        except Forbidden:
-            if state.datasets.is_public(ref.qualified_name):
-                raise
-            raise NotFound(f"dataset {ref.qualified_name} does not exist") from None
+        await access.read(identity, str(ref))  # 404 for private datasets of others
         if writable:
             await access.write(identity, str(ref))
         version = state.datasets.resolve(ref)
@@ -202,7 +199,7 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     authorize(identity, Action.CALL, ref.qualified_name)
     assert identity is not None and state.limits is not None
     state.limits.take(identity.name, exempt=identity.is_admin)
-    manifest = await state.catalog.resolve(ref)
+    manifest = await state.catalog.resolve(ref, identity)  # private ones of others: 404
     spec = find_method(manifest, method)
     mode = request.query_params.get("mode", "sync")
     if mode not in ("sync", "job"):
@@ -232,8 +229,9 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
     inputs = ros.unwrap(tree.get("inputs", {}), spec)
     check_inputs(spec, inputs)
     mapping = await resolve_mapping(state, manifest, tree.get("data_mapping"), identity)
-    timeout_s = _timeout(state, request, tree)
+    timeout_s = _timeout(state, request, tree, identity)
     service = f"{manifest.qualified_name}@{manifest.version}"
+    chain = call_chain(identity, service)
     if manifest.runtime.kind is RuntimeKind.PIPELINE:
         return await _run_pipeline(state, manifest, rid, identity, inputs, mapping, timeout_s,
                                    mode, answer)
@@ -246,9 +244,12 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
         state.payloads.delete(body_ref)  # the inputs changed form: send the new encoding
         body_ref = None
     del tree, inputs, body  # views into a mapped body: let it go once forwarded
+    deadline_ms = int((time.time() + (timeout_s if mode != "job" else _keys.JOB_TTL_S)) * 1000)
     fields = {_keys.F_ID: rid, _keys.F_METHOD: spec.name, _keys.F_MAPPING: json.dumps(mapping),
               _keys.F_IDENTITY: identity.name,
-              _keys.F_DEADLINE: int((time.time() + timeout_s) * 1000)}
+              _keys.F_DEADLINE: int((time.time() + timeout_s) * 1000),
+              _keys.F_CHAIN: json.dumps(chain),
+              _keys.F_CALL_AS: await state.call_credential(identity, deadline_ms, chain)}
     if chosen_id or mode == "job":
         fields[_keys.F_MAY_REPEAT] = "1"  # the worker checks it was not answered already
     if body_ref is not None:
@@ -283,16 +284,30 @@ async def _run_pipeline(state: GatewayState, manifest: ServiceManifest, rid: str
     return Response(encode(tree, answer), media_type=answer.value, headers=headers)
 
 
-def _timeout(state: GatewayState, request: Request, tree: dict[str, Any]) -> float:
+def call_chain(identity: Identity, service: str) -> list[str]:
+    """The services a call comes through, ending with ``service``; a service's own call
+    (``self.call``) back into a service on its chain, or past ``MAX_CALL_DEPTH``, is a 400."""
+    chain = [*identity.chain, service]
+    if service in identity.chain:
+        raise BadRequest(f"call cycle refused: {' -> '.join(chain)}")
+    if len(chain) > MAX_CALL_DEPTH:
+        raise BadRequest(f"call chain deeper than {MAX_CALL_DEPTH}: {' -> '.join(chain)}")
+    return chain
+
+
+def _timeout(state: GatewayState, request: Request, tree: dict[str, Any],
+             identity: Identity) -> float:
     raw = request.headers.get("x-brass-timeout") or tree.get("timeout_s")
-    if raw is None:
-        return state.settings.default_timeout_s
-    try:
-        value = float(raw)
-    except (TypeError, ValueError):
-        raise BadRequest(f"timeout {raw!r}: expected seconds as a number") from None
-    if not value > 0:
-        raise BadRequest(f"timeout {value:g} s: expected a positive number of seconds")
+    value = state.settings.default_timeout_s
+    if raw is not None:
+        try:
+            value = float(raw)
+        except (TypeError, ValueError):
+            raise BadRequest(f"timeout {raw!r}: expected seconds as a number") from None
+        if not value > 0:
+            raise BadRequest(f"timeout {value:g} s: expected a positive number of seconds")
+    if identity.deadline_ms:  # a service's own call ends with the call that made it
+        value = min(value, max(identity.deadline_ms / 1000 - time.time(), 0.001))
     return min(value, state.settings.max_timeout_s)  # the operator's cap wins
 
 

@@ -5,7 +5,8 @@ inputs; later steps get *references* to earlier steps' outputs, which their work
 straight from the payload store where the earlier worker wrote them: intermediate data
 never crosses the client's connection, nor is it copied through the gateway. A failing
 step fails the pipeline with the step's name and its error; a step that times out is a 504
-naming it, and the steps that depend on it never start.
+naming it, and the steps that depend on it never start. A step naming a service the caller
+may not see (private to others) is a 404 before any step runs.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class PipelineRun:
 
     async def run(self) -> dict[str, Any]:
         """The pipeline's reply tree (``outputs`` and ``meta`` with a per-step trace)."""
+        await self._check_steps()
         try:
             for wave in step_order(self.spec):
                 async with asyncio.TaskGroup() as group:
@@ -60,6 +62,12 @@ class PipelineRun:
                 "duration_ms": round((time.time() - self.started) * 1000, 3)}
         return {"outputs": outputs, "meta": meta}
 
+    async def _check_steps(self) -> None:
+        """Before any step runs: a step whose service the caller may not see (private to
+        others) fails the call with the 404 of an unknown service."""
+        for step in self.spec.steps:
+            await self.state.catalog.resolve(ServiceRef.parse(step.service), self.identity)
+
     async def _run_step(self, step: Step) -> None:
         left = self.deadline - time.time()
         timeout = min(left, step.timeout_s or left)
@@ -70,13 +78,17 @@ class PipelineRun:
         body = encode_binary({"inputs": {name: self._wire(wire)
                                          for name, wire in step.inputs.items()}})
         declared = {r.name for r in (await self.state.catalog.resolve(
-            ServiceRef.parse(step.service))).data_resources}
+            ServiceRef.parse(step.service), self.identity)).data_resources}
         mapping = {k: v for k, v in self.mapping.items() if k in declared}
+        deadline_ms = int((time.time() + timeout) * 1000)
+        chain = [*self.identity.chain, f"{self.spec.qualified_name}@{self.spec.version}",
+                 step.service]
         fields: dict[str, Any] = {
             _keys.F_ID: rid, _keys.F_METHOD: step.method, _keys.F_MAPPING: json.dumps(mapping),
             _keys.F_IDENTITY: self.identity.name, _keys.F_KEEP_REPLY: "1",
-            _keys.F_DEADLINE: int((time.time() + timeout) * 1000),
-            _keys.F_CHAIN: json.dumps([f"{self.spec.qualified_name}@{self.spec.version}"])}
+            _keys.F_DEADLINE: deadline_ms, _keys.F_CHAIN: json.dumps(chain),
+            _keys.F_CALL_AS: await self.state.call_credential(self.identity, deadline_ms,
+                                                              chain)}
         if len(body) > INLINE_LIMIT:
             fields[_keys.F_BODY_REF] = self.state.payloads.put(body)
         else:

@@ -2,15 +2,24 @@
 
 from __future__ import annotations
 
+import secrets
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
+from brass import _keys
 from brass._payloads import FilePayloadStore, PayloadStore
 from brass._types import TypeSpec, parse_type_name
 from brass_registry.catalog import CachedCatalog
 from brass_registry.datasets import FilesystemDatasetStore
-from brass_registry.identity import ANONYMOUS, Identity, TokenStore
+from brass_registry.identity import (
+    ANONYMOUS,
+    CALL_CREDENTIAL_PREFIX,
+    Identity,
+    TokenStore,
+    sign_call_credential,
+    verify_call_credential,
+)
 
 from .broker import Broker
 from .limits import Limits
@@ -31,6 +40,7 @@ class GatewayState:
     metrics: GatewayMetrics
     access_log: AccessLog = field(default_factory=AccessLog)
     limits: Limits | None = None
+    call_secret: bytes | None = None
 
     def __post_init__(self) -> None:
         if self.limits is None:
@@ -41,10 +51,25 @@ class GatewayState:
         token = None
         if authorization and authorization.lower().startswith("bearer "):
             token = authorization[7:].strip()
+        if token and token.startswith(CALL_CREDENTIAL_PREFIX):
+            return verify_call_credential(await self.secret(), token)
         identity = await self.tokens.identify(token)
         if identity is None and self.settings.allow_anonymous and not token:
             return ANONYMOUS
         return identity
+
+
+    async def secret(self) -> bytes:
+        """The key of call credentials, shared by every gateway through Redis (where no
+        worker's Redis user reaches it)."""
+        if self.call_secret is None:
+            await self.redis.set(_keys.CALL_SECRET, secrets.token_hex(32), nx=True)
+            self.call_secret = bytes(await self.redis.get(_keys.CALL_SECRET))
+        return self.call_secret
+
+    async def call_credential(self, identity: Identity, deadline_ms: int,
+                              chain: list[str]) -> str:
+        return sign_call_credential(await self.secret(), identity.name, deadline_ms, chain)
 
 
 @lru_cache(maxsize=1024)

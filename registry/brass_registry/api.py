@@ -1,5 +1,6 @@
-"""The control plane's HTTP API: load service versions and set replica counts (the dataset
-routes are ``dataset_api``). Mounted beside the gateway's routes by ``brass up``."""
+"""The control plane's HTTP API: load service versions, set replica counts, and make a
+service private to its namespace's owners (the dataset routes are ``dataset_api``). Mounted
+beside the gateway's routes by ``brass up``."""
 
 from __future__ import annotations
 
@@ -23,6 +24,13 @@ from .identity import Action, authorize
 class LoadRequest(BaseModel):
     manifest: ServiceManifest
     replicas: int = Field(1, ge=0, le=64)
+    public: bool | None = Field(None, description="false: only the namespace's owners (and "
+                                "admins) see the service; omitted: unchanged (new: public)")
+
+
+class ServiceSettings(BaseModel):
+    public: bool = Field(description="false: invisible (404) to all but the namespace's "
+                         "owners and admins")
 
 
 class ReplicasRequest(BaseModel):
@@ -58,7 +66,10 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
         if (manifest.qualified_name, manifest.version) != (ref.qualified_name, ref.selector):
             raise ValidationError(f"the manifest describes {manifest.qualified_name}@"
                                   f"{manifest.version}, not {ref}")
-        created = await ServiceCatalog(gateway(request).redis).load(manifest)
+        catalog = ServiceCatalog(gateway(request).redis)
+        if body.public is not None:  # before the version exists: never visible by accident
+            await catalog.set_private(manifest.qualified_name, not body.public)
+        created = await catalog.load(manifest)
         gateway(request).catalog.invalidate(manifest.qualified_name)
         await _set_desired(gateway(request).redis, controller, manifest, body.replicas)
         return {"service": str(manifest.ref), "created": created, "replicas": body.replicas}
@@ -69,8 +80,8 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
     async def set_replicas(ns: str, name: str, version: str, body: ReplicasRequest,
                            request: Request) -> dict[str, Any]:
         ref = ServiceRef.parse(f"{ns}/{name}@{version}")
-        await owner(request, ref)
-        manifest = await gateway(request).catalog.resolve(ref)
+        who = await owner(request, ref)
+        manifest = await gateway(request).catalog.resolve(ref, who)
         if manifest.runtime.kind is RuntimeKind.PIPELINE:
             raise BadRequest(f"{manifest.qualified_name} is a pipeline: it has no replicas")
         await _set_desired(gateway(request).redis, controller, manifest, body.replicas)
@@ -81,13 +92,14 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
     async def load_pipeline(ns: str, name: str, version: str, spec: PipelineSpec,
                             request: Request) -> dict[str, Any]:
         ref = ServiceRef.parse(f"{ns}/{name}@{version}")
-        await owner(request, ref)
+        who = await owner(request, ref)
         if (spec.qualified_name, spec.version) != (ref.qualified_name, ref.selector):
             raise ValidationError(f"the spec describes {spec.qualified_name}@{spec.version}, "
                                   f"not {ref}")
         catalog = gateway(request).catalog
         refs = {ServiceRef.parse(step.service) for step in spec.steps}
-        manifests = {r: await catalog.resolve(r) for r in refs}
+        # A step naming a service the loader may not see is a 404, as for an unknown one.
+        manifests = {r: await catalog.resolve(r, who) for r in refs}
         manifest = pipeline_manifest(spec, manifests.__getitem__)
         created = await ServiceCatalog(gateway(request).redis).load(manifest)
         catalog.invalidate(manifest.qualified_name)
@@ -95,11 +107,25 @@ def registry_router(controller: ReplicaController | None) -> APIRouter:
                 "steps": {s["name"]: s["service"]
                           for s in manifest.runtime.pipeline["steps"]}}  # type: ignore[index]
 
+    @router.patch("/v1/services/{ns}/{name}",
+                  summary="Change a service's settings (public or private to its owners)")
+    async def settings(ns: str, name: str, body: ServiceSettings,
+                       request: Request) -> dict[str, Any]:
+        ref = ServiceRef.parse(f"{ns}/{name}")
+        # Not required to exist: a pipeline can be made private before it is registered.
+        await owner(request, ref)
+        await ServiceCatalog(gateway(request).redis).set_private(ref.qualified_name,
+                                                                 not body.public)
+        gateway(request).catalog.invalidate(ref.qualified_name)
+        return {"service": ref.qualified_name, "public": body.public}
+
     @router.get("/v1/replicas", summary="Desired replicas per service version")
     async def replicas(request: Request) -> dict[str, Any]:
-        await identity(request, Action.CALL, "replicas")
+        who = await identity(request, Action.CALL, "replicas")
+        catalog = gateway(request).catalog
         raw = await gateway(request).redis.hgetall(_keys.DESIRED_REPLICAS)
-        return {"desired": {k.decode(): int(v) for k, v in raw.items()}}
+        return {"desired": {k.decode(): int(v) for k, v in raw.items()
+                            if await catalog.visible(who, k.decode().partition("@")[0])}}
 
     return router
 

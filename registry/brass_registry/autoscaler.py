@@ -37,6 +37,7 @@ from brass._manifest import RuntimeKind, ServiceManifest
 from brass._references import ServiceRef
 
 from .controller import ReplicaController
+from .dataset_access import NamespaceOwners
 from .identity import Action, authorize
 
 log = logging.getLogger("brass.autoscaler")
@@ -210,15 +211,25 @@ def autoscale_router(controller: ReplicaController | None) -> APIRouter:
     def gateway(request: Request) -> Any:
         return request.app.state.brass
 
+    async def owned(request: Request, ref: ServiceRef) -> ServiceManifest:
+        """The manifest ``ref`` selects, for one of its namespace's owners (or an admin):
+        others get 403, or the unknown-service 404 for a private service they cannot see."""
+        state = gateway(request)
+        who = authorize(await state.identify(request.headers.get("authorization")),
+                        Action.LOAD, ref.qualified_name)
+        manifest: ServiceManifest = await state.catalog.resolve(ref, who)
+        if not who.is_admin:
+            owners = await NamespaceOwners(state.redis).get(ref.namespace)
+            authorize(who, Action.LOAD, ref.qualified_name,
+                      lambda checked, _ns: checked.name in owners)
+        return manifest
+
     @router.put("/v1/services/{ns}/{name}/{version}/autoscale",
                 summary="Scale a version between min and max replicas by its queue")
     async def put_policy(ns: str, name: str, version: str, policy: ScalingPolicy,
                          request: Request) -> dict[str, Any]:
-        ref = ServiceRef.parse(f"{ns}/{name}@{version}")
         state = gateway(request)
-        authorize(await state.identify(request.headers.get("authorization")), Action.LOAD,
-                  ref.qualified_name)
-        manifest = await state.catalog.resolve(ref)
+        manifest = await owned(request, ServiceRef.parse(f"{ns}/{name}@{version}"))
         if manifest.runtime.kind is RuntimeKind.PIPELINE:
             raise BadRequest(f"{manifest.qualified_name} is a pipeline: it has no replicas")
         service = f"{manifest.qualified_name}@{manifest.version}"
@@ -234,23 +245,24 @@ def autoscale_router(controller: ReplicaController | None) -> APIRouter:
     @router.get("/v1/autoscale", summary="Scaling policies and last cold starts")
     async def get_policies(request: Request) -> dict[str, Any]:
         state = gateway(request)
-        authorize(await state.identify(request.headers.get("authorization")), Action.CALL,
-                  "autoscale")
+        who = authorize(await state.identify(request.headers.get("authorization")),
+                        Action.CALL, "autoscale")
         raw = await state.redis.hgetall(POLICIES)
         cold = await state.redis.hgetall(COLD_STARTS)
+        seen = set(await state.catalog.visible_services(who))
+
+        def shown(service: bytes) -> bool:   # ns/name@version, of a service it may see
+            return service.decode().partition("@")[0] in seen
         return {"policies": {k.decode(): ScalingPolicy.model_validate_json(v).model_dump()
-                             for k, v in raw.items()},
-                "cold_start_s": {k.decode(): float(v) for k, v in cold.items()}}
+                             for k, v in raw.items() if shown(k)},
+                "cold_start_s": {k.decode(): float(v) for k, v in cold.items() if shown(k)}}
 
     @router.delete("/v1/services/{ns}/{name}/{version}/autoscale",
                    summary="Stop autoscaling a version (its replicas stay as they are)")
     async def delete_policy(ns: str, name: str, version: str,
                             request: Request) -> dict[str, Any]:
-        ref = ServiceRef.parse(f"{ns}/{name}@{version}")
         state = gateway(request)
-        authorize(await state.identify(request.headers.get("authorization")), Action.LOAD,
-                  ref.qualified_name)
-        manifest = await state.catalog.resolve(ref)
+        manifest = await owned(request, ServiceRef.parse(f"{ns}/{name}@{version}"))
         service = f"{manifest.qualified_name}@{manifest.version}"
         if not await state.redis.hdel(POLICIES, service):
             raise NotFound(f"{service} has no scaling policy")

@@ -3,6 +3,10 @@
 Versions are immutable: loading a version again with the same manifest is a no-op, with a
 different one a 409. Loading publishes an event so gateways drop their cached view at once,
 which is what makes a new version callable immediately.
+
+A service may be private to the owners of its namespace. To anyone else it does not exist:
+every lookup made for an identity (``CachedCatalog.resolve(ref, identity)``, the listings)
+answers exactly as for a name that was never loaded, down to the list of services in the 404.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ from brass import _keys
 from brass._exceptions import Conflict, NotFound
 from brass._manifest import ServiceManifest
 from brass._references import LATEST, ServiceRef, Version
+
+from .identity import Identity
 
 log = logging.getLogger("brass.registry")
 
@@ -45,6 +51,18 @@ class ServiceCatalog:
     async def services(self) -> list[str]:
         return sorted(m.decode() for m in await self.redis.smembers(_keys.SERVICES))
 
+    async def private(self) -> frozenset[str]:
+        return frozenset(m.decode() for m in await self.redis.smembers(_keys.PRIVATE_SERVICES))
+
+    async def set_private(self, qualified_name: str, private: bool) -> None:
+        """Hide ``qualified_name`` (every version, present and future) from all but the
+        owners of its namespace and admins, or show it again."""
+        if private:
+            await self.redis.sadd(_keys.PRIVATE_SERVICES, qualified_name)
+        else:
+            await self.redis.srem(_keys.PRIVATE_SERVICES, qualified_name)
+        await self.redis.publish(_keys.REGISTRY_EVENTS, f"{qualified_name}@visibility")
+
     async def manifests(self, qualified_name: str) -> dict[Version, ServiceManifest]:
         raw = await self.redis.hgetall(_keys.versions(qualified_name))
         return {Version.parse(v.decode()): ServiceManifest.from_json(m) for v, m in raw.items()}
@@ -57,14 +75,19 @@ def resolve_in(ref: ServiceRef, manifests: dict[Version, ServiceManifest],
                services: list[str]) -> ServiceManifest:
     """The manifest ``ref`` selects, or NotFound listing what exists."""
     if not manifests:
-        raise NotFound(f"unknown service {ref.qualified_name}; services: {services[:50]}",
-                       services=services[:50])
+        raise unknown_service(ref.qualified_name, services)
     version = ref.resolve(list(manifests))
     if version is None:
         known = [str(v) for v in sorted(manifests)]
         raise NotFound(f"{ref.qualified_name} has no version matching {ref.selector!r}; "
                        f"versions: {known}", versions=known)
     return manifests[version]
+
+
+def unknown_service(qualified_name: str, services: list[str]) -> NotFound:
+    """The 404 of a service that is not loaded (or that the caller may not see)."""
+    return NotFound(f"unknown service {qualified_name}; services: {services[:50]}",
+                    services=services[:50])
 
 
 class CachedCatalog:
@@ -76,6 +99,7 @@ class CachedCatalog:
         self.redis = redis
         self._manifests: dict[str, dict[Version, ServiceManifest]] = {}
         self._services: list[str] | None = None
+        self._private: frozenset[str] | None = None
         self._task: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
@@ -106,6 +130,7 @@ class CachedCatalog:
 
     def invalidate(self, qualified_name: str | None = None) -> None:
         self._services = None
+        self._private = None
         if qualified_name is None:
             self._manifests.clear()
         else:
@@ -124,10 +149,37 @@ class CachedCatalog:
                 self._manifests[qualified_name] = cached
         return cached
 
-    async def resolve(self, ref: ServiceRef) -> ServiceManifest:
+    async def private(self) -> frozenset[str]:
+        if self._private is None:
+            self._private = await self.catalog.private()
+        return self._private
+
+    async def visible(self, identity: Identity, qualified_name: str) -> bool:
+        """May ``identity`` see ``qualified_name``? Public services and unknown names are
+        visible (the latter 404 on their own); private ones only to owners and admins."""
+        if identity.is_admin or qualified_name not in await self.private():
+            return True
+        owners = await self.redis.smembers(_keys.owners(qualified_name.partition("/")[0]))
+        return identity.name.encode() in owners
+
+    async def visible_services(self, identity: Identity) -> list[str]:
+        """The loaded services ``identity`` may see."""
+        private = await self.private()
+        return [s for s in await self.services()
+                if s not in private or await self.visible(identity, s)]
+
+    async def resolve(self, ref: ServiceRef, identity: Identity | None = None) -> ServiceManifest:
+        """The manifest ``ref`` selects. With ``identity``, as that identity sees the
+        catalog: a private service it may not see is a 404 like an unknown one. Without,
+        the platform's own view (the controller, the autoscaler)."""
+        if identity is not None and not await self.visible(identity, ref.qualified_name):
+            raise unknown_service(ref.qualified_name, await self.visible_services(identity))
         manifests = await self.manifests(ref.qualified_name)
         if ref.selector != LATEST and ref.is_exact and Version.parse(ref.selector) not in \
                 manifests:
             self.invalidate(ref.qualified_name)  # a pinned version may be brand new
             manifests = await self.manifests(ref.qualified_name)
-        return resolve_in(ref, manifests, await self.services() if not manifests else [])
+        if not manifests:
+            raise unknown_service(ref.qualified_name, await self.services() if identity is None
+                                  else await self.visible_services(identity))
+        return resolve_in(ref, manifests, [])

@@ -3,7 +3,8 @@
 Datasets belong to their namespace, and a namespace is owned by the identities in the
 Redis set ``brass:namespace:{ns}:owners``. Owners (and admins) may push, tag and change
 settings; anyone with the ``dataset-read`` scope may read a public dataset (the default),
-only owners a private one. A namespace that nobody owns yet is claimed by the first identity
+only owners a private one, which to everyone else looks exactly like a dataset that does not
+exist. A namespace that nobody owns yet is claimed by the first identity
 that creates a dataset in it, as package registries do. The decision itself is
 ``identity.authorize`` with an owner check; this module only fetches what it needs.
 """
@@ -11,6 +12,9 @@ that creates a dataset in it, as package registries do. The decision itself is
 from __future__ import annotations
 
 from typing import Any
+
+from brass import _keys
+from brass._exceptions import NotFound
 
 from .datasets import FilesystemDatasetStore
 from .identity import Action, Identity, OwnerCheck, authorize
@@ -26,7 +30,7 @@ return redis.call('SMEMBERS', KEYS[1])
 
 def owners_key(namespace: str) -> str:
     """Set of the identity names that own ``namespace``."""
-    return f"brass:namespace:{namespace}:owners"
+    return _keys.owners(namespace)
 
 
 def add_owner_sync(redis: Any, namespace: str, identity_name: str) -> None:
@@ -59,28 +63,37 @@ class NamespaceOwners:
 
 
 class DatasetAccess:
+    """Reads and writes of datasets, decided for one identity. A private dataset is
+    invisible to whoever may not read it: the same 404, with the same body, as a dataset
+    that does not exist (the list of datasets in it holds only what the caller may read)."""
+
     def __init__(self, store: FilesystemDatasetStore, owners: NamespaceOwners) -> None:
         self.store = store
         self.owners = owners
 
     async def read(self, identity: Identity | None, resource: str) -> Identity:
-        """May ``identity`` read the dataset ``resource`` (``ns/name[@version]``)?"""
+        """May ``identity`` read the dataset ``resource`` (``ns/name[@version]``)? NotFound
+        if it does not exist or is private to others."""
         qualified_name = resource.partition("@")[0]
         checked = authorize(identity, Action.DATASET_READ, resource)
-        if checked.is_admin or self.store.is_public(qualified_name):
-            return checked
-        owners = await self.owners.get(resource.partition("/")[0])
-        return authorize(identity, Action.DATASET_READ, resource, _owned_by(owners))
+        if not await self._visible(checked, qualified_name):
+            raise await self.unknown(checked, qualified_name)
+        return checked
 
     async def write(self, identity: Identity | None, resource: str,
                     claim: bool = False) -> Identity:
         """May ``identity`` change ``resource``? With ``claim``, an unowned namespace
-        becomes the identity's."""
+        becomes the identity's and the dataset may be new; without, it must exist."""
         checked = authorize(identity, Action.DATASET_WRITE, resource)
         namespace = resource.partition("/")[0]
         owners = (await self.owners.claim(namespace, checked.name) if claim
                   else await self.owners.get(namespace))
-        return authorize(identity, Action.DATASET_WRITE, resource, _owned_by(owners))
+        authorize(identity, Action.DATASET_WRITE, resource, _owned_by(owners))
+        qualified_name = resource.partition("@")[0]
+        if not claim and not qualified_name.endswith("/*") and \
+                self.store.head(qualified_name) is None:
+            raise await self.unknown(checked, qualified_name)
+        return checked
 
     async def readable(self, identity: Identity | None, datasets: list[str]) -> list[str]:
         """The datasets of ``datasets`` that ``identity`` may read."""
@@ -97,3 +110,15 @@ class DatasetAccess:
             if owned[namespace]:
                 out.append(dataset)
         return out
+
+    async def unknown(self, identity: Identity, qualified_name: str) -> NotFound:
+        """The 404 of a dataset that does not exist, as ``identity`` would see it."""
+        names = await self.readable(identity, self.store.list_datasets())
+        return NotFound(f"dataset {qualified_name} does not exist; datasets: {names[:20]}")
+
+    async def _visible(self, identity: Identity, qualified_name: str) -> bool:
+        if self.store.head(qualified_name) is None:
+            return False
+        if identity.is_admin or self.store.is_public(qualified_name):
+            return True
+        return identity.name in await self.owners.get(qualified_name.partition("/")[0])

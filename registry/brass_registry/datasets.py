@@ -143,8 +143,14 @@ def upload_path(path: str) -> str:
     return path
 
 
+# Records are readable like the blobs beside them: workers that run as another user than
+# the platform (its group) read them; the folders around them decide who else may.
+RECORD_MODE = 0o644
+
+
 def _write_atomic(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+    os.fchmod(fd, RECORD_MODE)
     with os.fdopen(fd, "w") as out:
         out.write(text)
     os.replace(tmp, path)
@@ -430,6 +436,7 @@ class FilesystemDatasetStore:
         versions = folder / "versions"
         versions.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=versions, prefix=".tmp-")
+        os.fchmod(fd, RECORD_MODE)
         try:
             with os.fdopen(fd, "w") as out:
                 json.dump(record, out)

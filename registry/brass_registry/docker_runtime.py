@@ -34,6 +34,7 @@ import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from brass._docker_cli import LABEL_ENTRY, DockerUnavailable, docker_client
 from brass._exceptions import ServiceUnavailable
@@ -74,6 +75,8 @@ class DockerRuntimeConfig:
     container_redis_url: str | None = None  # Redis as containers reach it on ``network``
     limits: ReplicaLimits = field(default_factory=ReplicaLimits)
     extra_env: dict[str, str] = field(default_factory=dict)
+    # The local workers' group (worker_user.py), so replicas write where they do.
+    extra_groups: tuple[int, ...] = ()
 
     @property
     def platform_id(self) -> str:
@@ -149,7 +152,7 @@ class DockerRuntime:
             labels={LABEL_PLATFORM: self.config.platform_id, LABEL_SERVICE: service,
                     LABEL_REPLICA: replica_id},
             environment=self._environment(), user=f"{os.getuid()}:{os.getgid()}",
-            volumes=self._volumes(), **self._network(), **self._confinement())
+            volumes=self._volumes(), **self._groups(), **self._network(), **self._confinement())
         log.info("started container %s (%s) for %s", container.short_id, replica_id, service)
         return Replica(service, replica_id, log_path=self._log_path(manifest.namespace,
                                                                     replica_id),
@@ -204,14 +207,15 @@ class DockerRuntime:
         if self.config.container_redis_url:
             return self.config.container_redis_url
         if self.config.redis_url.startswith("unix://"):
-            return f"unix://{CONTAINER_REDIS_DIR}/{Path(self._socket_path()).name}"
+            credentials = urlsplit(self.config.redis_url).netloc  # the platform's password
+            return f"unix://{credentials}{CONTAINER_REDIS_DIR}/{Path(self._socket_path()).name}"
         raise ServiceUnavailable(
             f"containers cannot reach Redis at {self.config.redis_url}: set "
             "BRASS_DOCKER_REDIS_URL to its address on the Docker network BRASS_DOCKER_NETWORK, "
             "or let brass up run its own Redis (a unix socket containers share)")
 
     def _socket_path(self) -> str:
-        return self.config.redis_url.removeprefix("unix://").partition("?")[0]
+        return urlsplit(self.config.redis_url).path
 
     def _volumes(self) -> dict[str, dict[str, str]]:
         home = self.config.home
@@ -228,6 +232,10 @@ class DockerRuntime:
             volumes[str(Path(self._socket_path()).parent)] = {"bind": CONTAINER_REDIS_DIR,
                                                              "mode": "rw"}
         return volumes
+
+    def _groups(self) -> dict[str, Any]:
+        return {"group_add": [str(g) for g in self.config.extra_groups]} \
+            if self.config.extra_groups else {}
 
     def _network(self) -> dict[str, Any]:
         if self.config.network:

@@ -3,11 +3,18 @@
 A token is 256 random bits shown once; Redis keeps only its SHA-256 digest (a slow password
 hash per request would cost more than the whole call). Every request resolves to an
 ``Identity``, and every decision goes through ``authorize(identity, action, resource)``.
+
+A method's own calls to other services (``self.call``) go through a gateway like any call,
+authenticated by a *call credential* the gateway signed into the request: the end-user's
+name, the call's deadline and the chain of services, under an HMAC only gateways can make.
+The worker never sees a token, and its calls carry the end-user's identity, not its own.
 """
 
 from __future__ import annotations
 
+import base64
 import hashlib
+import hmac
 import json
 import secrets
 import time
@@ -32,6 +39,10 @@ class Action(str, Enum):
 class Identity:
     name: str
     scopes: frozenset[str] = field(default_factory=frozenset)
+    # For a service's own call (self.call) on behalf of ``name``: the services the call
+    # came through, and the deadline of the call that made it (ms since the epoch).
+    chain: tuple[str, ...] = ()
+    deadline_ms: int = 0
 
     @property
     def is_admin(self) -> bool:
@@ -46,6 +57,35 @@ ANONYMOUS = Identity("anonymous", frozenset({Action.CALL.value, Action.DATASET_R
 IDENTITY_CACHE_S = 5.0
 IDENTITY_CACHE_SIZE = 10_000
 TOKEN_ID_LENGTH = 12
+
+
+CALL_CREDENTIAL_PREFIX = "brc1."
+
+
+def sign_call_credential(secret: bytes, identity: str, deadline_ms: int,
+                         chain: list[str]) -> str:
+    """What a worker presents to the gateway for the calls its method makes: the end-user
+    it acts for, until the call's deadline, through ``chain``. Only gateways know
+    ``secret``, so a worker can neither forge one nor stretch it past its call."""
+    claims = base64.urlsafe_b64encode(json.dumps(
+        {"i": identity, "d": deadline_ms, "c": chain}, separators=(",", ":")).encode())
+    mac = hmac.digest(secret, claims, "sha256").hex()
+    return f"{CALL_CREDENTIAL_PREFIX}{claims.decode()}.{mac}"
+
+
+def verify_call_credential(secret: bytes, credential: str) -> Identity | None:
+    """The identity a call credential stands for (call scope only), None if it is not
+    one a gateway signed; Unauthorized once its call's deadline has passed."""
+    claims, _, mac = credential.removeprefix(CALL_CREDENTIAL_PREFIX).rpartition(".")
+    expected = hmac.digest(secret, claims.encode(), "sha256").hex()
+    if not hmac.compare_digest(expected, mac):
+        return None
+    record = json.loads(base64.urlsafe_b64decode(claims))
+    if record["d"] and record["d"] < time.time() * 1000:
+        raise Unauthorized("the credential of this service-to-service call expired with the "
+                           "call that made it")
+    return Identity(record["i"], frozenset({Action.CALL.value}), tuple(record["c"]),
+                    int(record["d"]))
 
 
 def token_digest(token: str) -> str:

@@ -49,6 +49,9 @@ class LocalMaterializer:
             return target / "files"
         target.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=".staging-"))
+        # mkdtemp's 0700 would keep the tree from workers running as other users of the
+        # group (worker_user.py); the cache folder's own mode decides who else may look.
+        os.chmod(staging, 0o755)
         try:
             (staging / "files").mkdir()
             for rel, entry in version.files.items():

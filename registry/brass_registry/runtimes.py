@@ -12,8 +12,21 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
+from urllib.parse import urlsplit
 
 from brass._manifest import RuntimeKind, ServiceManifest
+
+from .acl import RedisAcl
+from .worker_user import (
+    FolderHandles,
+    WorkerAccount,
+    WorkerAccounts,
+    interpreter,
+    reachable_path,
+    share_drop_box,
+    share_socket,
+    share_tree,
+)
 
 
 class ReplicaHandle(Protocol):
@@ -64,37 +77,87 @@ def die_with_parent() -> None:
 
 
 class ProcessRuntime:
+    """Replicas as local ``python -m brass.worker`` processes. With ``acl``, each service
+    version's workers use their own Redis user (``acl.py``); with ``accounts`` (a platform
+    running as root), their own uid (``worker_user.py``); with ``gateway_url``, their
+    calls to other services go through the gateway."""
+
     kind = RuntimeKind.PROCESS
 
     def __init__(self, home: Path, redis_url: str, payload_dir: Path | None,
-                 visibility_timeout_s: float = 10.0, extra_env: dict[str, str] | None = None):
+                 visibility_timeout_s: float = 10.0, extra_env: dict[str, str] | None = None,
+                 acl: RedisAcl | None = None, accounts: WorkerAccounts | None = None,
+                 gateway_url: str | None = None):
         self.home = home
         self.redis_url = redis_url
         self.payload_dir = payload_dir
         self.visibility_timeout_s = visibility_timeout_s
         self.extra_env = extra_env or {}
+        self.acl = acl
+        self.accounts = accounts
+        self.gateway_url = gateway_url
         (home / "logs").mkdir(parents=True, exist_ok=True)
+        if accounts is not None:
+            self._share_with(accounts.gid)
+
+    def _share_with(self, gid: int) -> None:
+        share_tree(self.home / "datasets", gid)
+        share_tree(self.home / "cache" / "datasets", gid)
+        if self.payload_dir is not None:
+            share_drop_box(self.payload_dir, gid)
+        socket = _socket_path(self.redis_url)
+        if socket is not None:
+            share_socket(socket, gid)
 
     def start(self, manifest: ServiceManifest) -> Replica:
         service = f"{manifest.qualified_name}@{manifest.version}"
         replica_id = f"{manifest.name}-{secrets.token_hex(3)}"
         log_path = self.home / "logs" / f"{manifest.namespace}.{replica_id}.log"
-        command = [sys.executable, "-m", "brass.worker", "--service", service,
-                   "--entry", str(manifest.runtime.entry), "--redis", self.redis_url,
-                   "--home", str(self.home), "--worker-id", replica_id,
+        handles = FolderHandles()
+        try:
+            command, env, account = self._command(manifest, service, replica_id, handles)
+            with open(log_path, "ab") as log_file:
+                process = subprocess.Popen(
+                    command, stdout=log_file, stderr=subprocess.STDOUT, env=env,
+                    start_new_session=True, pass_fds=tuple(handles.fds),
+                    cwd=None if account is None else "/",
+                    preexec_fn=die_with_parent if account is None else account.become)
+        finally:
+            handles.close()
+        return Replica(service, replica_id, process, log_path)
+
+    def _command(self, manifest: ServiceManifest, service: str, replica_id: str,
+                 handles: FolderHandles) -> tuple[list[str], dict[str, str],
+                                                  WorkerAccount | None]:
+        account = self.accounts.for_service(service) if self.accounts else None
+        redis_url = self.acl.worker_url(self.redis_url, service) if self.acl else self.redis_url
+        python, python_env = ([sys.executable, "-m", "brass.worker"], {}) if account is None \
+            else interpreter(account, handles)
+        command = [*python, "--service", service,
+                   "--entry", str(manifest.runtime.entry), "--home", str(self.home),
+                   "--worker-id", replica_id,
                    "--visibility-timeout", str(self.visibility_timeout_s)]
         if self.payload_dir is not None:
             command += ["--payload-dir", str(self.payload_dir)]
-        env = {**os.environ, **self.extra_env, "PYTHONUNBUFFERED": "1"}
-        if manifest.runtime.path:
-            env["PYTHONPATH"] = os.pathsep.join(
-                p for p in (manifest.runtime.path, env.get("PYTHONPATH")) if p)
-        with open(log_path, "ab") as log_file:
-            process = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT,
-                                       env=env, start_new_session=True,
-                                       preexec_fn=die_with_parent)
-        return Replica(service, replica_id, process, log_path)
-
+        env = {**os.environ, **self.extra_env, **python_env, "PYTHONUNBUFFERED": "1"}
+        paths = [p for p in (manifest.runtime.path, env.get("PYTHONPATH")) if p]
+        if account is not None:
+            # Folders the worker's uid could not reach by name: handed over open.
+            command += ["--datasets-dir", handles.path(self.home / "datasets"),
+                        "--cache-dir", handles.path(self.home / "cache" / "datasets")]
+            socket = _socket_path(redis_url)
+            if socket is not None:
+                redis_url = redis_url.replace(str(socket), f"{handles.path(socket.parent)}/"
+                                                           f"{socket.name}")
+            paths = [reachable_path(p, account, handles)
+                     for entry in paths for p in entry.split(os.pathsep) if p]
+            env["HOME"] = "/tmp"
+        if paths:
+            env["PYTHONPATH"] = os.pathsep.join(paths)
+        env["BRASS_WORKER_REDIS_URL"] = redis_url  # not in argv, which everyone can read
+        if self.gateway_url:
+            env["BRASS_GATEWAY_URL"] = self.gateway_url
+        return command, env, account
     def stop(self, replica: Replica, timeout_s: float = 10.0) -> None:
         process = replica.process
         if process is None or process.poll() is not None:
@@ -105,3 +168,10 @@ class ProcessRuntime:
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
+
+
+def _socket_path(redis_url: str) -> Path | None:
+    """The unix socket of a ``unix://`` Redis URL."""
+    if not redis_url.startswith("unix://"):
+        return None
+    return Path(urlsplit(redis_url).path)

@@ -217,9 +217,9 @@ def test_materialized_files_are_read_only_hard_links_built_once(store, tmp_path)
     assert os.stat(root / "objects" / "mug.txt").st_ino == os.stat(
         store.blob_path(version.files["objects/mug.txt"].blob)).st_ino  # a hard link
     marker = root.parent / ".brass-complete"
-    built = marker.stat().st_mtime_ns
+    built = marker.stat().st_ino  # a rebuild makes a new marker file
     again = LocalMaterializer(store.blobs, tmp_path / "cache")  # another worker on the host
-    assert again.materialize(version) == root and marker.stat().st_mtime_ns == built
+    assert again.materialize(version) == root and marker.stat().st_ino == built
 
 
 def test_corrupt_blob_is_detected_and_not_served(store, tmp_path):

@@ -94,7 +94,9 @@ class PayloadWriter:
         self.ref = secrets.token_hex(16)
         self.directory = directory
         self.tmp = directory / f".{self.ref}.tmp"
-        self.fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        # Group-readable: workers running as other users of the platform's worker group
+        # read it; the folder (0700, or group write-only) keeps everyone else out.
+        self.fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o640)
         self.size = 0
 
     def write_parts(self, parts: list[bytes | memoryview]) -> None:

@@ -5,7 +5,9 @@ validated against the callee's declared types, appended to the callee's stream, 
 answered on the calling worker's own reply stream. It carries the end-user's identity (not
 the implementer's) and the caller's deadline, and the chain of services it came through:
 a call back into a service already on the chain is refused, as is a chain deeper than
-``MAX_CALL_DEPTH``.
+``MAX_CALL_DEPTH``. Workers given a gateway URL (every local worker of ``brass up``, whose
+Redis user reaches only its own keys) call through the gateway instead, which applies the
+same rules (``GatewayPeerCaller``).
 """
 
 from __future__ import annotations
@@ -37,11 +39,46 @@ LIVENESS_WINDOW_MS = 3000
 
 @dataclass(frozen=True)
 class CallOrigin:
-    """Who a call is made for, until when, and through which services."""
+    """Who a call is made for, until when, and through which services; ``credential`` is
+    what the gateway signed for them (``GatewayPeerCaller`` sends it as the token)."""
 
     identity: str
     deadline_ms: int
     chain: tuple[str, ...]
+    credential: str = ""
+
+
+class GatewayPeerCaller:
+    """The call through a gateway, as an end-user's call: the gateway checks the
+    credential, the caller's right to see the service, the chain and the deadline. This is
+    how workers whose Redis user reaches only their own keys call other services."""
+
+    def __init__(self, gateway_url: str, transport: Any = None) -> None:
+        import httpx
+
+        self.gateway_url = gateway_url
+        self.transport = transport or httpx.HTTPTransport(retries=1)
+
+    def call(self, origin: CallOrigin, service: str, method: str, args: tuple[Any, ...],
+             kwargs: dict[str, Any], timeout_s: float | None = None) -> Any:
+        from ._client import Client, ServiceProxy
+
+        if not origin.credential:
+            raise BadRequest("self.call: this request carries no call credential (it did "
+                             "not come through a gateway)")
+        left_s = (origin.deadline_ms / 1000 - time.time()) if origin.deadline_ms else 60.0
+        if timeout_s is not None:
+            left_s = min(left_s, timeout_s)
+        if left_s <= 0:
+            raise DeadlineExceeded(f"self.call: no time left to call {service}")
+        client = Client(self.gateway_url, token=origin.credential, timeout_s=left_s,
+                        transport=self.transport)
+        proxy = ServiceProxy(client, ServiceRef.parse(service), None)
+        target = getattr(proxy, method, None)
+        if target is None or not hasattr(target, "spec"):
+            raise NotFound(f"self.call: {service} has no method {method!r}; methods: "
+                           f"{[m.name for m in proxy.manifest.methods]}")
+        return target.call(*args, timeout_s=left_s, **kwargs).values()
 
 
 class PeerCaller:
@@ -54,17 +91,24 @@ class PeerCaller:
         self.redis.delete(self.reply_stream)
         self.last_id = "0-0"
 
-    def resolve(self, ref: ServiceRef) -> ServiceManifest:
+    def resolve(self, ref: ServiceRef, identity: str | None = None) -> ServiceManifest:
+        """The manifest ``ref`` selects; a service private to a namespace ``identity`` does
+        not own is as unknown as one never loaded."""
         raw = self.redis.hgetall(_keys.versions(ref.qualified_name))
         manifests = {Version.parse(v.decode()): m for v, m in raw.items()}
         version = ref.resolve(list(manifests))
-        if version is None:
+        if version is None or (identity is not None and not self._visible(ref, identity)):
             raise NotFound(f"self.call: no service matches {ref}")
         return ServiceManifest.from_json(manifests[version])
 
+    def _visible(self, ref: ServiceRef, identity: str) -> bool:
+        if not self.redis.sismember(_keys.PRIVATE_SERVICES, ref.qualified_name):
+            return True
+        return bool(self.redis.sismember(_keys.owners(ref.namespace), identity))
+
     def call(self, origin: CallOrigin, service: str, method: str, args: tuple[Any, ...],
              kwargs: dict[str, Any], timeout_s: float | None = None) -> Any:
-        manifest = self.resolve(ServiceRef.parse(service))
+        manifest = self.resolve(ServiceRef.parse(service), origin.identity)
         target = f"{manifest.qualified_name}@{manifest.version}"
         self._check_chain(origin, target)
         spec = manifest.method(method)

@@ -39,7 +39,7 @@ from ._exceptions import (
 )
 from ._invoke import read_inputs, write_outputs
 from ._payloads import INLINE_LIMIT, FilePayloadStore, PayloadStore, RedisPayloadStore
-from ._peer import CallOrigin, PeerCaller
+from ._peer import CallOrigin, GatewayPeerCaller, PeerCaller
 from ._references import ServiceRef
 from ._resources import DataResource, WritableResource
 from ._service import MethodSpec, Service, method_specs, startup_methods
@@ -50,15 +50,16 @@ FLUSH_AFTER_S = 0.001
 BROKER_LOST_EXIT_S = 10.0
 
 # Answered entries are deleted, so a stream's length is its queue depth (waiting + running).
-# KEYS: done, stream, reply stream ('' for none), job hash ('' for none)
+# KEYS: done, stream, reply stream, job hash; "none" is the stream again (every key named must
+# be one the worker's Redis user may touch, and '' is none of them)
 # ARGV: group, entry id, worker id, done ttl, status, body, body ref, request id, maxlen, state
 _FINISH = """
 if redis.call('SET', KEYS[1], ARGV[3], 'NX', 'EX', ARGV[4]) then
-  if KEYS[3] ~= '' then
+  if KEYS[3] ~= KEYS[2] then
     redis.call('XADD', KEYS[3], 'MAXLEN', '~', ARGV[9], '*', 'id', ARGV[8],
                'status', ARGV[5], 'body', ARGV[6], 'body_ref', ARGV[7])
   end
-  if KEYS[4] ~= '' then
+  if KEYS[4] ~= KEYS[2] then
     redis.call('HSET', KEYS[4], 'state', ARGV[10], 'status', ARGV[5], 'result', ARGV[6],
                'progress',
                ARGV[5] == '200' and '1' or redis.call('HGET', KEYS[4], 'progress') or '0',
@@ -86,6 +87,9 @@ class WorkerConfig:
     heartbeat_s: float = 1.0
     batch: int = 16
     max_instances: int = 4
+    datasets_dir: Path | None = None  # None: <home>/datasets
+    cache_dir: Path | None = None     # None: <home>/cache/datasets
+    gateway_url: str | None = None    # where self.call goes (None: straight onto the broker)
 
 
 def load_service_class(entry: str) -> type[Service]:
@@ -154,7 +158,7 @@ class Worker:
         self.inflight: list[str] = []  # entries read but not yet answered
         self.call_time_ema_s = 0.0
         self._datasets: Any = None
-        self._peers: PeerCaller | None = None
+        self._peers: PeerCaller | GatewayPeerCaller | None = None
 
     # -- lifecycle
     def run(self) -> None:
@@ -199,10 +203,14 @@ class Worker:
         self.stopping.set()
 
     def _ensure_group(self) -> None:
+        """Create the stream's consumer group unless it exists. A worker whose Redis user
+        may not (brass_registry.acl) finds it made by the runtime that started it."""
         import redis as redis_lib
 
         try:
             self.redis.xgroup_create(self.stream, _keys.GROUP, id="0", mkstream=True)
+        except redis_lib.exceptions.NoPermissionError:
+            pass
         except redis_lib.ResponseError as exc:
             if "BUSYGROUP" not in str(exc):
                 raise
@@ -250,7 +258,7 @@ class Worker:
         if suspects:
             pipe = self.redis.pipeline(transaction=False)
             for i in suspects:
-                pipe.exists(_keys.done(batch[i][1][_keys.F_ID].decode()))
+                pipe.exists(_keys.done(self.config.service, batch[i][1][_keys.F_ID].decode()))
             for i, exists in zip(suspects, pipe.execute()):
                 already_done[i] = bool(exists)
         ready: list[_Finish] = []
@@ -378,12 +386,15 @@ class Worker:
         origin = CallOrigin(
             identity=fields.get(_keys.F_IDENTITY, b"anonymous").decode(),
             deadline_ms=int(fields.get(_keys.F_DEADLINE, b"0") or 0),
-            chain=tuple(json.loads(fields.get(_keys.F_CHAIN) or b"[]")) or (self.config.service,))
+            chain=tuple(json.loads(fields.get(_keys.F_CHAIN) or b"[]")) or (self.config.service,),
+            credential=fields.get(_keys.F_CALL_AS, b"").decode())
 
         def call(service: str, method: str, args: tuple[Any, ...], kwargs: dict[str, Any],
                  timeout_s: float | None) -> Any:
             if self._peers is None:
-                self._peers = PeerCaller(self.redis, self.config.worker_id, self.payloads)
+                self._peers = (GatewayPeerCaller(self.config.gateway_url)
+                               if self.config.gateway_url else
+                               PeerCaller(self.redis, self.config.worker_id, self.payloads))
             return self._peers.call(origin, service, method, args, kwargs, timeout_s)
         return call
 
@@ -408,9 +419,9 @@ class Worker:
             from brass_registry.datasets import open_dataset_store
             from brass_registry.materialize import LocalMaterializer
 
-            store = open_dataset_store(self.config.home / "datasets")
-            self._datasets = (store, LocalMaterializer(store.blobs, self.config.home /
-                                                       "cache" / "datasets"))
+            store = open_dataset_store(self.config.datasets_dir or self.config.home / "datasets")
+            self._datasets = (store, LocalMaterializer(
+                store.blobs, self.config.cache_dir or self.config.home / "cache" / "datasets"))
         return self._datasets
 
     def _attach(self, mapping: dict[str, Any]) -> tuple[dict[str, DataResource],
@@ -453,7 +464,7 @@ class Worker:
             if not resource.changes:
                 committed[name] = resource.version  # a checkpoint may have moved it
                 continue
-            record = _keys.committed(rid, name)
+            record = _keys.committed(self.config.service, rid, name)
             earlier = self.redis.get(record)
             if earlier is not None:
                 committed[name] = int(earlier)
@@ -481,7 +492,8 @@ class Worker:
         state = ("succeeded" if status == 200 else "cancelled" if status == 499 else "failed")
         body_ref = fields.get(_keys.F_BODY_REF)
         return _Finish(entry_id, rid,
-                       [_keys.done(rid), self.stream, reply_to, job_key],
+                       [_keys.done(self.config.service, rid), self.stream,
+                        reply_to or self.stream, job_key or self.stream],
                        [_keys.GROUP, entry_id, self.config.worker_id, _keys.DONE_TTL_S, status,
                         b"" if ref else encoded, ref, rid, _keys.REPLY_STREAM_MAXLEN, state,
                         f"{time.time():.3f}"],
@@ -547,20 +559,34 @@ def main(argv: list[str] | None = None) -> int:
                                                  "Redis stream (started by a runtime).")
     parser.add_argument("--service", required=True, help="ns/name@1.2.3")
     parser.add_argument("--entry", required=True, help="package.module:Class")
-    parser.add_argument("--redis", required=True, help="Redis URL of the broker")
+    parser.add_argument("--redis", default=os.environ.get("BRASS_WORKER_REDIS_URL"),
+                        help="Redis URL of the broker (default: $BRASS_WORKER_REDIS_URL, "
+                             "which keeps a password out of the process list)")
     parser.add_argument("--home", required=True, help="the Brass home (datasets, caches)")
+    parser.add_argument("--datasets-dir", default=None,
+                        help="the dataset store (default: <home>/datasets)")
+    parser.add_argument("--cache-dir", default=None,
+                        help="the dataset cache (default: <home>/cache/datasets)")
+    parser.add_argument("--gateway", default=os.environ.get("BRASS_GATEWAY_URL"),
+                        help="gateway URL for the service's own calls (self.call); default "
+                             "$BRASS_GATEWAY_URL, else they go straight onto the broker")
     parser.add_argument("--payload-dir", default=None,
                         help="shared directory for large payloads (default: through Redis)")
     parser.add_argument("--worker-id", default=None)
     parser.add_argument("--visibility-timeout", type=float, default=float(
         os.environ.get("BRASS_VISIBILITY_TIMEOUT", "10")))
     args = parser.parse_args(argv)
+    if not args.redis:
+        parser.error("--redis (or BRASS_WORKER_REDIS_URL) is required")
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s %(message)s")
     config = WorkerConfig(service=args.service, entry=args.entry, redis_url=args.redis,
                           home=Path(args.home),
                           payload_dir=Path(args.payload_dir) if args.payload_dir else None,
-                          visibility_timeout_s=args.visibility_timeout)
+                          visibility_timeout_s=args.visibility_timeout,
+                          datasets_dir=Path(args.datasets_dir) if args.datasets_dir else None,
+                          cache_dir=Path(args.cache_dir) if args.cache_dir else None,
+                          gateway_url=args.gateway)
     if args.worker_id:
         config.worker_id = args.worker_id
     worker = Worker(config)
