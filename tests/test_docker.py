@@ -150,9 +150,43 @@ def test_replica_containers_are_confined(docker_platform, engine):
     assert host["ReadonlyRootfs"] is True and host["Privileged"] is False
     assert host["CapDrop"] == ["ALL"] and "no-new-privileges" in host["SecurityOpt"]
     assert host["NetworkMode"] == "none"
-    assert container.attrs["Config"]["User"] == f"{os.getuid()}:{os.getgid()}"
+    uid, _, gid = container.attrs["Config"]["User"].partition(":")
+    if os.geteuid() == 0:  # service code never runs as root: the version's own account
+        from brass_registry.worker_user import UID_BASE
+
+        assert int(uid) >= UID_BASE and int(uid) != 0
+    else:
+        assert (int(uid), int(gid)) == (os.getuid(), os.getgid())
     env = dict(e.split("=", 1) for e in container.attrs["Config"]["Env"])
     assert env["OMP_NUM_THREADS"] == "1"
+    assert env["BRASS_GATEWAY_URL"] == "unix:///run/brass-redis/gateway.sock"
+    assert not any("redis" in arg for arg in container.attrs["Args"])  # no password in argv
+
+
+def test_replicas_log_in_as_their_own_redis_user(docker_platform, engine):
+    """The container's broker URL names the version's ACL user, which reaches its own
+    stream but not another service's, nor the token digests."""
+    from urllib.parse import unquote, urlsplit
+
+    import redis as redis_lib
+
+    service = "test/pointcloud_filter@1.0.0"
+    wait_for(lambda: docker_platform.live_workers(service), 60, what="a container worker")
+    container = platform_containers(engine, docker_platform, service)[0]
+    env = dict(e.split("=", 1) for e in container.attrs["Config"]["Env"])
+    url = urlsplit(env["BRASS_WORKER_REDIS_URL"])
+    username, password = unquote(url.username or ""), unquote(url.password or "")
+    assert username == f"worker:{service}"
+    platform_socket = urlsplit((docker_platform.home / "redis_url").read_text().strip()).path
+    worker = redis_lib.Redis(unix_socket_path=platform_socket, username=username,
+                             password=password)
+    from brass import _keys
+
+    assert worker.exists(_keys.stream(service)) == 1         # its own stream
+    with pytest.raises(redis_lib.exceptions.NoPermissionError):
+        worker.exists(_keys.stream("test/other@1.0.0"))   # not another service's
+    with pytest.raises(redis_lib.exceptions.NoPermissionError):
+        worker.keys("*")
 
 
 def test_three_replicas_all_serve_calls(docker_platform, engine):

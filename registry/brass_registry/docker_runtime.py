@@ -33,7 +33,7 @@ import os
 import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 from brass._docker_cli import LABEL_ENTRY, DockerUnavailable, docker_client
@@ -42,9 +42,14 @@ from brass._manifest import RuntimeKind, ServiceManifest
 
 from .runtimes import Replica
 
+if TYPE_CHECKING:
+    from .acl import RedisAcl
+    from .worker_user import WorkerAccounts
+
 log = logging.getLogger("brass.docker")
 CONTAINER_HOME = "/brass/home"
 CONTAINER_REDIS_DIR = "/run/brass-redis"
+GATEWAY_SOCKET = "gateway.sock"   # in the Redis socket's folder
 LABEL_PLATFORM = "brass.platform"
 LABEL_SERVICE = "brass.service"
 LABEL_REPLICA = "brass.replica"
@@ -118,9 +123,12 @@ class ContainerHandle:
 class DockerRuntime:
     kind = RuntimeKind.DOCKER
 
-    def __init__(self, config: DockerRuntimeConfig, client: Any = None) -> None:
+    def __init__(self, config: DockerRuntimeConfig, client: Any = None,
+                 acl: RedisAcl | None = None, accounts: WorkerAccounts | None = None) -> None:
         self.config = config
         self._client = client
+        self.acl = acl              # each service version's own Redis user (acl.py)
+        self.accounts = accounts    # each service version's own uid (worker_user.py)
         (config.home / "logs").mkdir(parents=True, exist_ok=True)
 
     @property
@@ -142,16 +150,23 @@ class DockerRuntime:
         image = str(manifest.runtime.image)
         entry = manifest.runtime.entry or self._entry_label(image)
         command = ["python", "-m", "brass.worker", "--service", service, "--entry", entry,
-                   "--redis", self._container_redis_url(), "--home", CONTAINER_HOME,
-                   "--worker-id", replica_id,
+                   "--home", CONTAINER_HOME, "--worker-id", replica_id,
                    "--visibility-timeout", str(self.config.visibility_timeout_s)]
         if self.config.payload_dir is not None:
             command += ["--payload-dir", str(self.config.payload_dir)]
+        redis_url = self._container_redis_url()
+        if self.acl is not None:
+            redis_url = self.acl.worker_url(redis_url, service)
+        environment = {**self._environment(), "BRASS_WORKER_REDIS_URL": redis_url}
+        if self._gateway_socket() is not None:  # its own calls go through the gateway
+            environment["BRASS_GATEWAY_URL"] = f"unix://{CONTAINER_REDIS_DIR}/{GATEWAY_SOCKET}"
+        account = self.accounts.for_service(service) if self.accounts else None
+        user = f"{account.uid}:{account.gid}" if account else f"{os.getuid()}:{os.getgid()}"
         container = self.client.containers.run(
             image, command, detach=True, name=f"brass-{self.config.platform_id}-{replica_id}",
             labels={LABEL_PLATFORM: self.config.platform_id, LABEL_SERVICE: service,
                     LABEL_REPLICA: replica_id},
-            environment=self._environment(), user=f"{os.getuid()}:{os.getgid()}",
+            environment=environment, user=user,
             volumes=self._volumes(), **self._groups(), **self._network(), **self._confinement())
         log.info("started container %s (%s) for %s", container.short_id, replica_id, service)
         return Replica(service, replica_id, log_path=self._log_path(manifest.namespace,
@@ -232,6 +247,14 @@ class DockerRuntime:
             volumes[str(Path(self._socket_path()).parent)] = {"bind": CONTAINER_REDIS_DIR,
                                                              "mode": "rw"}
         return volumes
+
+    def _gateway_socket(self) -> Path | None:
+        """The gateway's unix socket beside the Redis socket (``brass up`` opens one), which
+        containers reach through the same mounted folder."""
+        if not self.config.redis_url.startswith("unix://") or self.config.container_redis_url:
+            return None
+        path = Path(self._socket_path()).parent / GATEWAY_SOCKET
+        return path if path.exists() else None
 
     def _groups(self) -> dict[str, Any]:
         return {"group_add": [str(g) for g in self.config.extra_groups]} \

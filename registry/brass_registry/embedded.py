@@ -36,11 +36,11 @@ from .catalog import ServiceCatalog
 from .controller import ReplicaController
 from .dataset_access import owners_key
 from .datasets import open_dataset_store
-from .docker_runtime import DockerRuntime, DockerRuntimeConfig
+from .docker_runtime import GATEWAY_SOCKET, DockerRuntime, DockerRuntimeConfig
 from .gateways import stop_gateways
 from .identity import Action, TokenStore
 from .runtimes import ProcessRuntime
-from .worker_user import SHARED_UMASK, WorkerAccounts, runs_as_root
+from .worker_user import SHARED_UMASK, WorkerAccounts, runs_as_root, share_socket
 
 log = logging.getLogger("brass.up")
 LOCAL_ADMIN = "local-admin"
@@ -130,7 +130,7 @@ class EmbeddedPlatform:
                                                      self.options.visibility_timeout_s)
         if accounts is not None:
             docker_config = replace(docker_config, extra_groups=(accounts.gid,))
-        self.docker = DockerRuntime(docker_config)
+        self.docker = DockerRuntime(docker_config, acl=acl, accounts=accounts)
         self.controller = ReplicaController(sync, {RuntimeKind.PROCESS: runtime,
                                                    RuntimeKind.DOCKER: self.docker})
         self.autoscaler = Autoscaler(sync, self.controller)
@@ -144,6 +144,7 @@ class EmbeddedPlatform:
         sock.bind((self.options.host, self.options.port))
         url = f"http://{self.options.host}:{sock.getsockname()[1]}"
         runtime.gateway_url = url  # workers' own calls go through it
+        uds = self._gateway_socket(redis_url, accounts)  # and containers' through this
         if self.options.bundled:
             self._load(redis_url, bundled_manifests())
             register_bundled_benchmarks(open_dataset_store(root / "datasets"))
@@ -158,9 +159,24 @@ class EmbeddedPlatform:
             print(f"Brass is up at {url}  (API docs: {url}/docs)", flush=True)
             print(f"token: {self.home.token_file}   home: {root}   redis: "
                   f"{_without_password(redis_url)}", flush=True)
-            server.run(sockets=[sock])
+            server.run(sockets=[sock, *([uds] if uds is not None else [])])
         finally:
             self.shutdown()
+
+    @staticmethod
+    def _gateway_socket(redis_url: str, accounts: WorkerAccounts | None) -> socket.socket | None:
+        """A unix socket of the gateway beside Redis's, in the folder Docker replicas have
+        mounted: containers without a network call other services through it."""
+        if not redis_url.startswith("unix://"):
+            return None
+        path = Path(urlsplit(redis_url).path).parent / GATEWAY_SOCKET
+        path.unlink(missing_ok=True)
+        uds = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        uds.bind(str(path))
+        if accounts is not None:
+            share_socket(path, accounts.gid)
+        uds.listen(2048)
+        return uds
 
     def _refuse_second_instance(self) -> None:
         pid = self.home.read(self.home.pid_file)

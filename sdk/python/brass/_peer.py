@@ -54,8 +54,14 @@ class GatewayPeerCaller:
     how workers whose Redis user reaches only their own keys call other services."""
 
     def __init__(self, gateway_url: str, transport: Any = None) -> None:
+        """``gateway_url`` is http(s)://host:port, or ``unix:///path`` for the gateway's
+        unix socket (Docker replicas, which have no network)."""
         import httpx
 
+        if gateway_url.startswith("unix://"):
+            transport = transport or httpx.HTTPTransport(uds=gateway_url[len("unix://"):],
+                                                         retries=1)
+            gateway_url = "http://brass-gateway"
         self.gateway_url = gateway_url
         self.transport = transport or httpx.HTTPTransport(retries=1)
 
