@@ -273,10 +273,9 @@ def test_read_only_resources_are_materialised_once_and_pinned(platform, tmp_path
     built = marker.stat().st_ino  # a rebuild makes a new marker file
     mug = marker.parent / "files" / "objects" / "mug.txt"
     blob = store(platform).blob_path(hashlib.sha256(b"mug").hexdigest())
-    if mug.stat().st_uid == blob.stat().st_uid:
-        assert mug.stat().st_ino == blob.stat().st_ino  # a hard link, not a copy
-    else:  # a worker of another uid may not hard-link the platform's files: a copy
-        assert mug.read_bytes() == b"mug" and mug.stat().st_mode & 0o222 == 0
+    # a hard link, not a copy (built by the gateway when workers run as other users, who
+    # may not hard-link the platform's blobs)
+    assert mug.stat().st_ino == blob.stat().st_ino and mug.stat().st_mode & 0o222 == 0
     transfer(platform).push(make_tree(tmp_path / "v2", {"objects/cup.txt": b"cup"}),
                             "lab/kitchen")
     for _ in range(3):  # pinned: the new version does not leak in, and nothing is rebuilt

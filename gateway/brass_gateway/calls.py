@@ -16,6 +16,7 @@ import time
 from typing import Any
 
 from fastapi import Request, Response
+from starlette.concurrency import run_in_threadpool
 
 from brass import _keys
 from brass._codec import Encoding, decode, decode_binary, encode, encode_binary
@@ -165,6 +166,9 @@ async def resolve_mapping(state: GatewayState, manifest: ServiceManifest, mappin
         if writable:
             await access.write(identity, str(ref))
         version = state.datasets.resolve(ref)
+        materializer = state.materializer
+        if materializer is not None and not writable and not materializer.built(version):
+            await run_in_threadpool(materializer.materialize, version)
         resolved[name] = {"dataset": version.qualified_name, "version": version.version,
                           "writable": writable}
     return resolved

@@ -22,6 +22,10 @@ class GatewaySettings:
     rate_per_s: float = 1000.0      # calls per second per token (0: unlimited; admins exempt)
     rate_burst: float = 2000.0
     max_queue: int = 10_000         # waiting requests per service version before 503
+    # Set when workers run as other users (the platform runs as root): the gateway builds a
+    # read-only mapping's tree in this worker cache before handing the call on, because the
+    # kernel lets only the blobs' owner hard-link them (fs.protected_hardlinks).
+    materialize_cache: Path | None = None
     gateway_id: str = field(default_factory=lambda: f"gw-{os.getpid()}-{secrets.token_hex(3)}")
 
     @classmethod
@@ -40,5 +44,7 @@ class GatewaySettings:
         }
         if os.environ.get("BRASS_PAYLOAD_DIR"):
             values["payload_dir"] = Path(os.environ["BRASS_PAYLOAD_DIR"])
+        if os.environ.get("BRASS_GATEWAY_MATERIALIZE"):
+            values["materialize_cache"] = Path(os.environ["BRASS_GATEWAY_MATERIALIZE"])
         values.update(overrides)
         return cls(**values)  # type: ignore[arg-type]

@@ -41,6 +41,17 @@ class GatewayState:
     access_log: AccessLog = field(default_factory=AccessLog)
     limits: Limits | None = None
     call_secret: bytes | None = None
+    _materializer: Any = None
+
+    @property
+    def materializer(self) -> Any:
+        """The worker cache's materializer when ``settings.materialize_cache`` is set."""
+        if self._materializer is None and self.settings.materialize_cache is not None:
+            from brass_registry.materialize import LocalMaterializer
+
+            self._materializer = LocalMaterializer(self.datasets.blobs,
+                                                   self.settings.materialize_cache)
+        return self._materializer
 
     def __post_init__(self) -> None:
         if self.limits is None:

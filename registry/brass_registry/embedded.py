@@ -136,6 +136,7 @@ class EmbeddedPlatform:
         self.autoscaler = Autoscaler(sync, self.controller)
         settings = GatewaySettings.from_env(
             redis_url=redis_url, home=root, payload_dir=payload_dir,
+            materialize_cache=root / "cache" / "datasets" if accounts is not None else None,
             allow_anonymous=self.options.allow_anonymous or GatewaySettings.from_env(
                 redis_url=redis_url).allow_anonymous)
         app = platform_app(settings, self.controller)

@@ -64,6 +64,8 @@ def spawn_gateways(count: int, sock: socket.socket,
            "BRASS_MAX_BODY_BYTES": str(settings.max_body_bytes)}
     if settings.payload_dir is not None:
         env["BRASS_PAYLOAD_DIR"] = str(settings.payload_dir)
+    if settings.materialize_cache is not None:
+        env["BRASS_GATEWAY_MATERIALIZE"] = str(settings.materialize_cache)
     log = open(settings.home / "logs" / "gateways.log", "ab")  # noqa: SIM115
     return [subprocess.Popen([sys.executable, "-m", "brass_registry.gateways",
                               "--fd", str(sock.fileno())], env=env, pass_fds=(sock.fileno(),),

@@ -41,6 +41,10 @@ class LocalMaterializer:
     def path_of(self, version: DatasetVersion) -> Path:
         return self.cache / "trees" / version.namespace / version.name / str(version.version)
 
+    def built(self, version: DatasetVersion) -> bool:
+        """Whether ``version``'s tree is complete in the cache (one ``stat``)."""
+        return (self.path_of(version) / COMPLETE).exists()
+
     def materialize(self, version: DatasetVersion) -> Path:
         """The root of ``version``'s files, built now if no process of this host has yet."""
         target = self.path_of(version)
