@@ -99,3 +99,45 @@ def test_a_configured_worker_user_runs_every_worker():
     accounts = WorkerAccounts(redis=None, configured="nobody")
     assert accounts.for_service("a/b@1.0.0") == accounts.for_service("c/d@2.0.0") == \
         WorkerAccount(nobody.pw_uid, nobody.pw_gid)
+
+
+class NetProbe(Service):
+    """Tries to open a TCP connection from its worker."""
+
+    version = "1.0.0"
+
+    @input(String, "address")
+    @output(String, "outcome")
+    def connect(self, address: str) -> str:
+        import socket
+
+        host, _, port = address.rpartition(":")
+        try:
+            with socket.create_connection((host, int(port)), timeout=5):
+                return "connected"
+        except OSError as exc:
+            return f"refused: {exc}"
+
+
+class NetProbeWithNetwork(NetProbe):
+    """The same, for a service whose manifest asks for the network."""
+
+    network = True
+
+
+@as_root
+@pytest.mark.slow  # loads two services
+def test_workers_have_no_network_unless_their_manifest_asks(platform):
+    import socket
+
+    listener = socket.create_server(("127.0.0.1", 0))
+    address = f"127.0.0.1:{listener.getsockname()[1]}"
+    try:
+        platform.load(NetProbe, "nettest/closed")
+        platform.load(NetProbeWithNetwork, "nettest/open")
+        closed = platform.connect("brass://nettest/closed").connect(address)
+        opened = platform.connect("brass://nettest/open").connect(address)
+    finally:
+        listener.close()
+    assert closed.startswith("refused") and "unreachable" in closed.lower(), closed
+    assert opened == "connected"

@@ -146,6 +146,8 @@ class EmbeddedPlatform:
         url = f"http://{self.options.host}:{sock.getsockname()[1]}"
         runtime.gateway_url = url  # workers' own calls go through it
         uds = self._gateway_socket(redis_url, accounts)  # and containers' through this
+        if uds is not None:
+            runtime.gateway_socket = Path(uds.getsockname())
         if self.options.bundled:
             self._load(redis_url, bundled_manifests())
             register_bundled_benchmarks(open_dataset_store(root / "datasets"))

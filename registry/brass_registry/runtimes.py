@@ -9,7 +9,7 @@ import secrets
 import signal
 import subprocess
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 from urllib.parse import urlsplit
@@ -17,6 +17,7 @@ from urllib.parse import urlsplit
 from brass._manifest import RuntimeKind, ServiceManifest
 
 from .acl import RedisAcl
+from .blobs import BLOB_STORE_ENV
 from .worker_user import (
     FolderHandles,
     WorkerAccount,
@@ -66,6 +67,11 @@ class Runtime(Protocol):
     def stop(self, replica: Replica, timeout_s: float = 10.0) -> None: ...
 
 
+def remote_blob_store() -> bool:
+    """Whether the object store is across the network (S3), which workers must reach."""
+    return os.environ.get(BLOB_STORE_ENV, "").strip().startswith("s3://")
+
+
 def die_with_parent() -> None:
     """Linux: the replica gets SIGTERM if the process that started it dies, even by
     SIGKILL, so no worker outlives its platform."""
@@ -96,6 +102,7 @@ class ProcessRuntime:
         self.acl = acl
         self.accounts = accounts
         self.gateway_url = gateway_url
+        self.gateway_socket: Path | None = None   # the gateway's unix socket, when it has one
         (home / "logs").mkdir(parents=True, exist_ok=True)
         if accounts is not None:
             self._share_with(accounts.gid)
@@ -130,6 +137,12 @@ class ProcessRuntime:
                  handles: FolderHandles) -> tuple[list[str], dict[str, str],
                                                   WorkerAccount | None]:
         account = self.accounts.for_service(service) if self.accounts else None
+        # Without a network of its own (as root only: a namespace needs it), a worker reaches
+        # the broker and the gateway through their unix sockets, the store through files.
+        isolated = (account is not None and not manifest.runtime.network
+                    and self.gateway_socket is not None and not remote_blob_store())
+        if account is not None:
+            account = replace(account, network=not isolated)
         redis_url = self.acl.worker_url(self.redis_url, service) if self.acl else self.redis_url
         python, python_env = ([sys.executable, "-m", "brass.worker"], {}) if account is None \
             else interpreter(account, handles)
@@ -155,7 +168,11 @@ class ProcessRuntime:
         if paths:
             env["PYTHONPATH"] = os.pathsep.join(paths)
         env["BRASS_WORKER_REDIS_URL"] = redis_url  # not in argv, which everyone can read
-        if self.gateway_url:
+        if isolated:
+            assert self.gateway_socket is not None
+            env["BRASS_GATEWAY_URL"] = (f"unix://{handles.path(self.gateway_socket.parent)}/"
+                                        f"{self.gateway_socket.name}")
+        elif self.gateway_url:
             env["BRASS_GATEWAY_URL"] = self.gateway_url
         return command, env, account
     def stop(self, replica: Replica, timeout_s: float = 10.0) -> None:

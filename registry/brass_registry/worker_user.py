@@ -41,17 +41,34 @@ SHARED_UMASK = 0o002
 _NEXT_UID = "__next__"
 
 
+CLONE_NEWNET = 0x40000000
+
+
+def leave_network() -> None:
+    """Move this process into a network namespace of its own, with nothing in it but a
+    loopback that is down: no TCP or UDP to anywhere, this host included. Unix sockets and
+    files still work (the broker's and the gateway's sockets). Needs root."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.unshare(CLONE_NEWNET) != 0:
+        raise OSError(ctypes.get_errno(), "unshare(CLONE_NEWNET) failed")
+
+
 @dataclass(frozen=True)
 class WorkerAccount:
     uid: int
     gid: int
+    network: bool = True         # False: the worker gets a network namespace of its own
 
     def become(self) -> None:
-        """In a forked child before it runs the worker: drop every group but the worker
-        group, then root; only then ask for SIGTERM when the platform dies (changing the
-        uid clears that request)."""
+        """In a forked child before it runs the worker: leave the network unless allowed,
+        drop every group but the worker group, then root; only then ask for SIGTERM when
+        the platform dies (changing the uid clears that request)."""
         from .runtimes import die_with_parent
 
+        if not self.network:
+            leave_network()
         os.setgroups([])
         os.setgid(self.gid)
         os.setuid(self.uid)

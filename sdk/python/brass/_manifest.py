@@ -68,6 +68,9 @@ class Runtime(BaseModel):
     image: str | None = None
     path: str | None = None  # process runtime: a directory to put on the worker's PYTHONPATH
     pipeline: dict[str, Any] | None = None  # pipeline runtime: the checked PipelineSpec
+    # Replicas may open network connections of their own; by default they reach only the
+    # broker, the gateway and the object store (Service class attribute ``network = True``).
+    network: bool = False
 
     @model_validator(mode="after")
     def _one_target(self) -> Runtime:

@@ -260,4 +260,4 @@ def build_manifest(cls: type, namespace: str, name: str, version: str | None = N
         doc=inspect.cleandoc(cls.__dict__.get("__doc__") or ""),
         methods=[m.manifest(inspect.getdoc(getattr(cls, m.name)) or "") for m in methods],
         data_resources=resource_manifests(cls),
-        runtime=runtime or Runtime(entry=entry))
+        runtime=runtime or Runtime(entry=entry, network=bool(getattr(cls, "network", False))))
