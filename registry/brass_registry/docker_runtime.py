@@ -166,8 +166,8 @@ class DockerRuntime:
             image, command, detach=True, name=f"brass-{self.config.platform_id}-{replica_id}",
             labels={LABEL_PLATFORM: self.config.platform_id, LABEL_SERVICE: service,
                     LABEL_REPLICA: replica_id},
-            environment=environment, user=user,
-            volumes=self._volumes(), **self._groups(), **self._network(), **self._confinement())
+            environment=environment, user=user, volumes=self._volumes(), **self._groups(),
+            **self._network(manifest), **self._confinement())
         log.info("started container %s (%s) for %s", container.short_id, replica_id, service)
         return Replica(service, replica_id, log_path=self._log_path(manifest.namespace,
                                                                     replica_id),
@@ -260,10 +260,12 @@ class DockerRuntime:
         return {"group_add": [str(g) for g in self.config.extra_groups]} \
             if self.config.extra_groups else {}
 
-    def _network(self) -> dict[str, Any]:
+    def _network(self, manifest: ServiceManifest) -> dict[str, Any]:
+        """No network, unless the platform puts replicas on one (Redis over TCP) or the
+        manifest asks for one (Docker's default bridge)."""
         if self.config.network:
             return {"network": self.config.network}
-        return {"network_mode": "none"}
+        return {"network_mode": "bridge" if manifest.runtime.network else "none"}
 
     def _confinement(self) -> dict[str, Any]:
         limits = self.config.limits
