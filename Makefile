@@ -4,7 +4,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PACKAGES := -e sdk/python[worker,ros,docker] -e registry[s3] -e gateway -e services/pointcloud_filter \
             -e services/grasp_outcomes -e datasets[models,sim,browser] \
-            -e services/cloth -e services/cloth_disambiguation -e services/cloth_reconfigure
+            -e services/cloth -e services/cloth_disambiguation -e services/cloth_reconfigure \
+            -e services/recognition[scenes]
 STAMP := $(VENV)/.installed
 
 .PHONY: install run test test-all lint bench fuzz clean base-image

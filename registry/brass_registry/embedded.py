@@ -16,7 +16,7 @@ import signal
 import socket
 import stat
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -31,7 +31,7 @@ from brass_datasets.bundled import register_bundled_benchmarks
 
 from .acl import RedisAcl, with_credentials
 from .autoscaler import Autoscaler
-from .bundled import bundled_manifests
+from .bundled import bundled_manifests, bundled_pipeline_manifests
 from .catalog import ServiceCatalog
 from .controller import ReplicaController
 from .dataset_access import owners_key
@@ -149,7 +149,8 @@ class EmbeddedPlatform:
         if uds is not None:
             runtime.gateway_socket = Path(uds.getsockname())
         if self.options.bundled:
-            self._load(redis_url, bundled_manifests())
+            services = bundled_manifests()
+            self._load(redis_url, services, bundled_pipeline_manifests(services))
             register_bundled_benchmarks(open_dataset_store(root / "datasets"))
         self.controller.start()
         self.autoscaler.start()
@@ -187,13 +188,16 @@ class EmbeddedPlatform:
             raise SystemExit(f"brass is already running (pid {pid}, home {self.home.root}); "
                              "stop it with 'brass down' or set BRASS_HOME")
 
-    def _load(self, redis_url: str, manifests: list[ServiceManifest]) -> None:
+    def _load(self, redis_url: str, manifests: list[ServiceManifest],
+              pipelines: Sequence[ServiceManifest] = ()) -> None:
+        """Load the bundled services (each with its replicas) and pipelines (which have
+        none: the gateway runs them)."""
         async def load_all() -> None:
             import redis.asyncio as redis_async
 
             client = redis_async.Redis.from_url(redis_url)
             try:
-                for manifest in manifests:
+                for manifest in [*manifests, *pipelines]:
                     # The platform's own namespaces: nobody else may claim them and load,
                     # say, a newer "latest" of a bundled service.
                     await client.sadd(owners_key(manifest.namespace), LOCAL_ADMIN)

@@ -432,14 +432,16 @@ def apply_mask(mask: np.ndarray, arrays: Mapping[str, np.ndarray | None],
     * Organized mode (``organized=True`` and ``xyz`` of shape (H, W, 3)): the
       (H, W) structure is preserved for downstream image-based recognition.
       Removed points become NaN in floating-point arrays (xyz, normals) and 0
-      in integer ones (rgb).
+      in integer ones (rgb). Pixels whose point was already missing (NaN, no
+      depth) are left as they are: their colour is still what the camera saw.
     * Otherwise: every array is flattened to (M, ...) holding only the kept
       points; points with a NaN coordinate are always dropped.
     """
     xyz, keep = _check_mask_inputs(mask, arrays)
     leading = xyz.shape[:-1]
     if organized and xyz.ndim == 3:
-        return {name: None if values is None else _blank_removed(np.asarray(values), keep)
+        stays = keep | ~_finite_rows(xyz)   # only valid points are removed
+        return {name: None if values is None else _blank_removed(np.asarray(values), stays)
                 for name, values in arrays.items()}
     kept = (keep & _finite_rows(xyz)).reshape(-1)
     return {name: None if values is None else _flatten_leading(values, leading)[kept]

@@ -458,6 +458,19 @@ def test_apply_mask_organized_keeps_image_structure_with_nan_at_removed_points()
         np.testing.assert_array_equal(cloud[name], original[name])  # inputs untouched
 
 
+def test_apply_mask_organized_keeps_the_colour_of_pixels_without_depth():
+    """A pixel with no depth (NaN) was not removed by a filter: its colour stays, so the
+    image a recognizer sees after the filter is the camera's (blanked only where points
+    were removed)."""
+    cloud = organized_cloud()
+    assert np.isnan(cloud["xyz"][0, 0]).all()
+    mask = np.zeros((4, 5), dtype=bool)   # a filter that rejects everything, NaN included
+    out = apply_mask(mask, cloud, organized=True)
+    np.testing.assert_array_equal(out["rgb"][0, 0], cloud["rgb"][0, 0])
+    valid = np.isfinite(cloud["xyz"]).all(axis=-1)
+    assert (out["rgb"][valid] == 0).all() and np.isnan(out["xyz"]).all()
+
+
 def test_apply_mask_unorganized_flattens_and_drops_nan_points():
     cloud = organized_cloud()
     mask = np.ones((4, 5), dtype=bool)

@@ -1,0 +1,137 @@
+"""Multimodal blending of Section 2.2.4.3: feature-weighted linear stacking turned into a
+ranking SVM. For each candidate object of a cluster the feature vector holds every product
+of a metafeature (Table 2.2) with a model score; a linear ranking SVM learns weights so the
+true object outscores the others, and a threshold on the best score rejects imposters.
+
+Training data are simulated occlusions of training views (Section 2.2.4.3): a view's
+object cut by a random half-plane, recoloured by a random lighting gain, queried on a
+shifted grid, and scored against models built from the *other* views; dropping the true
+object from the candidates makes the imposter examples the threshold is chosen on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .model import Blending
+
+SCORES = ("ransac", "sift", "color", "shape", "ransac_relative")
+META = ("constant", "saturation", "gradient_fraction", "visible_ratio", "first_ransac",
+        "first_color", "first_shape", "first_sift")
+WITH_META = "metafeatures"
+WITHOUT_META = "plain"
+
+
+@dataclass(frozen=True)
+class ClusterEvidence:
+    """Raw scores of the candidate objects of one cluster and what metafeatures need."""
+
+    objects: np.ndarray        # (n,) library indices
+    raw: np.ndarray            # (n, 4): s^NN, s^SIFT, s^color, s^shape
+    query_counts: np.ndarray   # (3,): |F_sift|, |F_color|, |F_shape|
+    saturation: float
+    gradient_fraction: float
+    visible_ratio: np.ndarray  # (n,)
+
+
+def score_matrix(e: ClusterEvidence) -> np.ndarray:
+    counts = np.maximum(e.query_counts, 1.0)
+    top = max(float(e.raw[:, 0].max()), 1.0) if len(e.raw) else 1.0
+    return np.column_stack([e.raw[:, 0] / counts[0], e.raw[:, 1] / counts[0],
+                            e.raw[:, 2] / counts[1], e.raw[:, 3] / counts[2],
+                            e.raw[:, 0] / top])
+
+
+def meta_matrix(e: ClusterEvidence) -> np.ndarray:
+    n = len(e.raw)
+    first = [(e.raw[:, j] >= e.raw[:, j].max()) & (e.raw[:, j] > 0) for j in (0, 2, 3, 1)]
+    return np.column_stack([np.ones(n), np.full(n, e.saturation),
+                            np.full(n, e.gradient_fraction), np.minimum(e.visible_ratio, 2.0),
+                            *[f.astype(float) for f in first]])
+
+
+def blend_features(e: ClusterEvidence, metafeatures: bool) -> np.ndarray:
+    scores = score_matrix(e)
+    meta = meta_matrix(e) if metafeatures else np.ones((len(e.raw), 1))
+    return (meta[:, :, None] * scores[:, None, :]).reshape(len(e.raw), -1)
+
+
+def blended_scores(blending: Blending, e: ClusterEvidence, metafeatures: bool) -> np.ndarray:
+    key = WITH_META if metafeatures else WITHOUT_META
+    return blend_features(e, metafeatures) @ np.asarray(blending.weights[key])
+
+
+@dataclass(frozen=True)
+class Example:
+    evidence: ClusterEvidence
+    truth: int | None          # library index of the true object, None for an imposter
+
+
+def fit_ranking_svm(examples: list[Example], metafeatures: bool, shuffle_labels: bool = False,
+                    seed: int = 0) -> tuple[np.ndarray, float]:
+    """Weights of a linear ranking SVM (pairwise differences, true object over every other
+    candidate) and the threshold that maximises F-score on the examples."""
+    from sklearn.svm import LinearSVC
+
+    rng = np.random.default_rng(seed)
+    diffs = []
+    for ex in examples:
+        truth = ex.truth
+        if truth is None or truth not in ex.evidence.objects or len(ex.evidence.objects) < 2:
+            continue
+        phi = blend_features(ex.evidence, metafeatures)
+        where = int(np.flatnonzero(ex.evidence.objects == truth)[0])
+        if shuffle_labels:
+            where = int(rng.integers(len(phi)))
+        diffs.append(phi[where] - np.delete(phi, where, axis=0))
+    if not diffs:
+        raise ValueError("blending: no training example has two candidate objects")
+    x = np.concatenate(diffs)
+    signs = np.where(rng.random(len(x)) < 0.5, -1.0, 1.0)
+    svm = LinearSVC(C=1.0, fit_intercept=False, max_iter=20000)
+    svm.fit(x * signs[:, None], signs)
+    weights = svm.coef_.ravel()
+    return weights, choose_threshold(examples, weights, metafeatures)
+
+
+def choose_threshold(examples: list[Example], weights: np.ndarray, metafeatures: bool) -> float:
+    """The threshold on the best blended score with the highest F-score on ``examples``."""
+    best, correct, positives = [], [], 0
+    for ex in examples:
+        positives += ex.truth is not None
+        if len(ex.evidence.objects) == 0:
+            continue
+        scores = blend_features(ex.evidence, metafeatures) @ weights
+        top = int(np.argmax(scores))
+        best.append(float(scores[top]))
+        correct.append(ex.truth is not None and int(ex.evidence.objects[top]) == ex.truth)
+    if not best:
+        return 0.0
+    order = np.argsort(best)[::-1]
+    hits = np.cumsum(np.asarray(correct)[order])
+    declared = np.arange(1, len(order) + 1)
+    f = 2 * hits / (declared + max(positives, 1))
+    k = int(np.argmax(f))
+    below = best[order[k + 1]] if k + 1 < len(order) else best[order[k]] - 1.0
+    return float((best[order[k]] + below) / 2)
+
+
+def train_weights(examples: list[Example], shuffle_labels: bool = False) -> Blending:
+    weights, thresholds = {}, {}
+    for key, meta in ((WITH_META, True), (WITHOUT_META, False)):
+        w, t = fit_ranking_svm(examples, meta, shuffle_labels)
+        weights[key], thresholds[key] = w.tolist(), t
+    return Blending(weights, thresholds, len(examples))
+
+
+def train_blending(library: Any, objects: Mapping[str, Sequence[Any]], examples: int,
+                   progress: Callable[[float, str], None] | None = None, seed: int = 0,
+                   training: Any = None, shuffle_labels: bool = False) -> Blending:
+    """Blending weights from ``examples`` simulated occlusions of the training views."""
+    from .occlusions import simulated_examples
+    found = simulated_examples(library, objects, examples, seed, progress, training)
+    return train_weights(found, shuffle_labels)

@@ -1,0 +1,88 @@
+"""Every parameter of training and detection, with the source's values where it gives them
+(Section 2.2: 0.5 cm voxel grid, 15 px mask border, 20 px query stride, r_NN = 1.5)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """How descriptors are computed; training and detection must agree on it, so it is
+    stored with the models."""
+
+    sift_cell_m: float = 0.011        # SIFT spatial bin in metres (4x4 bins per descriptor)
+    sift_min_contrast: float = 0.004  # below this gradient energy a SIFT window is textureless
+    color_lightness_weight: float = 0.5  # L* counts half: lighting changes move it most
+    shape_bins_r: int = 5
+    shape_bins_theta: int = 12
+    shape_radius_m: float = 0.06      # the shape context reaches this far on the object
+    shape_edge_step_px: int = 3       # edge points are thinned to one per this many pixels
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> FeatureConfig:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Per-object training. ``pixel_stride`` is the resolution knob: 1 computes dense
+    descriptors at every masked pixel (the source), larger values train faster."""
+
+    pixel_stride: int = 1
+    voxel_m: float = 0.005
+    mask_border_px: int = 15
+    poisson_depth: int = 8
+    merge_voxel_m: float = 0.003
+    cluster_eps_m: float = 0.01
+    table_distance_m: float = 0.006
+    features: FeatureConfig = FeatureConfig()
+
+    def with_resolution(self, resolution: int) -> TrainingConfig:
+        return replace(self, pixel_stride=max(1, int(resolution)))
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """Per-scene detection (Section 2.2.4)."""
+
+    query_stride_px: int = 5  # pixels at 640 wide, like every pixel size here
+    color_stride_px: int = 6
+    plane_distance_m: float = 0.008
+    plane_iterations: int = 200
+    gravity_max_angle_deg: float = 25.0
+    min_height_m: float = 0.008       # points this close to the table are the table
+    max_height_m: float = 0.5
+    cluster_gap_m: float = 0.012      # neighbouring pixels further apart start a new cluster
+    min_cluster_points: int = 150
+    mask_border_px: int = 15
+    knn: int = 24                     # descriptor neighbours over the whole library
+    max_match_distance: float = 0.7   # SIFT correspondences further apart are not used
+    max_candidates: int = 12          # objects that get RANSAC, by correspondence count
+    ransac_iterations: int = 400
+    epsilon_3d_m: float = 0.01
+    ratio_nn: float = 1.5
+    epsilon_sift: float = 0.6
+    epsilon_color: float = 14.0
+    epsilon_shape: float = 0.25
+    ratio_color: float = 0.6
+    min_inliers: int = 5
+    use_shape: bool = True
+    blending: bool = True
+    metafeatures: bool = True
+    blend_threshold: float | None = None  # None: the threshold stored with the models
+    undersegmentation: bool = True
+    scene_consistency: bool = True
+    consistency_min_fraction: float = 0.5
+    keypoint_queries: bool = False    # sparse SIFT keypoints instead of the dense grid
+    keypoint_models: bool = False     # match against the sparse keypoint models
+    seed: int = 0
+
+    def pixels(self, value: int, width: int) -> int:
+        """A pixel distance given for 640-pixel-wide images, at ``width``."""
+        return max(1, round(value * width / 640))

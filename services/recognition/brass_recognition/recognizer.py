@@ -1,0 +1,292 @@
+"""Detection of Section 2.2.4: segment the table scene, score every candidate object per
+cluster (RANSAC, Algorithm 1; verification, Algorithm 2), declare by the ratio test and
+rules or by multimodal blending, recover from undersegmentation and check the scene for
+consistency (Sections 2.2.4.4-2.2.4.5)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .blending import ClusterEvidence, blended_scores
+from .config import DetectionConfig
+from .errors import RecognitionInputError
+from .geometry import invert, transform
+from .model import ModelLibrary
+from .pose import ransac_pose
+from .queries import ClusterQueries, cluster_queries
+from .segmentation import cluster_pixels, find_table, object_pixels
+from .verification import verify
+from .views import Camera, check_organized
+
+REFERENCE_PIXELS = 640 * 480
+
+
+@dataclass(frozen=True)
+class Detection:
+    label: str
+    pose: np.ndarray        # 4x4 camera_from_object
+    score: float
+
+
+@dataclass
+class ClusterScores:
+    queries: ClusterQueries
+    evidence: ClusterEvidence
+    poses: np.ndarray       # (n, 4, 4) for evidence.objects
+
+
+@dataclass
+class _Hypothesis:
+    obj: int
+    pose: np.ndarray
+    score: float
+    verification: float
+    mask: np.ndarray
+
+
+@dataclass
+class SceneArrays:
+    xyz: np.ndarray
+    rgb: np.ndarray
+    camera: Camera
+    gravity: np.ndarray | None
+
+
+def scene_arrays(cloud: Any) -> SceneArrays:
+    """The arrays of a ``brass.PointCloud`` that detection needs, checked."""
+    xyz = np.asarray(cloud.xyz, np.float32)
+    rgb = None if cloud.rgb is None else np.asarray(cloud.rgb)
+    check_organized(xyz, rgb, "input 'point_cloud'")
+    assert rgb is not None
+    if cloud.intrinsics is None:
+        raise RecognitionInputError("input 'point_cloud': expected camera intrinsics with the "
+                                    "organized cloud, got none")
+    camera = Camera.from_any(cloud.intrinsics)
+    if (camera.height, camera.width) != xyz.shape[:2]:
+        raise RecognitionInputError(
+            f"input 'point_cloud': intrinsics are {camera.width}x{camera.height} but the "
+            f"cloud is {xyz.shape[1]}x{xyz.shape[0]}")
+    if not np.isfinite(xyz).all(axis=2).any():
+        raise RecognitionInputError("input 'point_cloud': every point is NaN (no depth); "
+                                    "expected an organized cloud with valid depth")
+    gravity = None if cloud.gravity is None else np.asarray(cloud.gravity, np.float64)
+    if gravity is not None and not np.linalg.norm(gravity) > 0:
+        raise RecognitionInputError("input 'point_cloud': gravity must be a non-zero vector")
+    return SceneArrays(xyz, rgb, camera, gravity)
+
+
+@dataclass
+class StepTimes:
+    """Seconds per detection step (Table 2.9)."""
+
+    steps: dict[str, float] = field(default_factory=dict)
+
+    def add(self, step: str, start: float) -> float:
+        now = time.perf_counter()
+        self.steps[step] = self.steps.get(step, 0.0) + now - start
+        return now
+
+
+class Recognizer:
+    """Detects the library's objects in organized colour point clouds."""
+
+    def __init__(self, library: ModelLibrary, *, config: DetectionConfig | None = None):
+        self.library = library
+        # by default blending is used when the library has learned weights
+        self.config = config or DetectionConfig(blending=library.blending is not None)
+        self.modality = "keypoint" if self.config.keypoint_models else "sift"
+        self.index = library.index(self.modality)
+        self.surface = np.array([o.surface_voxels for o in library.objects], float)
+        if (self.config.blending and library.blending is None):
+            raise RecognitionInputError(
+                "config: blending is on but the model library has no blending weights "
+                "(train them with blending_examples > 0, or set blending=False)")
+        for obj in library.objects:
+            for model in obj.features.values():
+                _ = model.tree
+
+    # -- scoring -----------------------------------------------------------------------
+
+    def score_cluster(self, rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray,
+                      camera: Camera, exclude: frozenset[int] = frozenset(),
+                      grid_offset: int = 0, times: StepTimes | None = None) -> ClusterScores:
+        times = times or StepTimes()
+        cfg = self.config
+        start = time.perf_counter()
+        q = cluster_queries(rgb, xyz, mask, camera.fx, self.library.features, cfg, grid_offset)
+        start = times.add("Feature extraction", start)
+        correspondences = self._correspondences(q, exclude)
+        rng = np.random.default_rng(cfg.seed)
+        objects, raw, poses = [], [], []
+        for obj, (query_pts, model_pts) in correspondences:
+            hypothesis = ransac_pose(query_pts, model_pts, cfg.ransac_iterations,
+                                     cfg.epsilon_3d_m, rng)
+            objects.append(obj)
+            poses.append(hypothesis.camera_from_object)
+            raw.append([hypothesis.inliers, 0, 0, 0])
+        start = times.add("RANSAC pose estimation", start)
+        for row, (obj, pose) in enumerate(zip(objects, poses, strict=True)):
+            if raw[row][0] < 3:
+                continue
+            model = self.library.objects[obj]
+            raw[row][1] = verify(model.feature(self.modality), pose, q.sift.points,
+                                 q.sift.descriptors, cfg.epsilon_3d_m, cfg.epsilon_sift)
+            start = times.add("Verification score, SIFT", start)
+            raw[row][2] = verify(model.feature("color"), pose, q.color.points,
+                                 q.color.descriptors, cfg.epsilon_3d_m, cfg.epsilon_color)
+            start = times.add("Verification score, color", start)
+            if cfg.use_shape:
+                raw[row][3] = verify(model.feature("shape"), pose, q.shape.points,
+                                     q.shape.descriptors, cfg.epsilon_3d_m, cfg.epsilon_shape)
+                start = times.add("Verification score, shape", start)
+        ids = np.asarray(objects, np.int64)
+        evidence = ClusterEvidence(
+            ids, np.asarray(raw, float).reshape(-1, 4),
+            np.array([len(q.sift), len(q.color), len(q.shape)], float), q.saturation,
+            q.gradient_fraction, q.voxels / np.maximum(self.surface[ids], 1.0))
+        return ClusterScores(q, evidence, np.asarray(poses).reshape(-1, 4, 4))
+
+    def _correspondences(self, q: ClusterQueries, exclude: frozenset[int]
+                         ) -> list[tuple[int, tuple[np.ndarray, np.ndarray]]]:
+        if len(q.sift) < 3:
+            return []
+        index, distance = self.index.search(q.sift.descriptors, self.config.knn)
+        owners = np.where(distance <= self.config.max_match_distance, self.index.owner[index], -1)
+        rows = self.index.row[index]
+        found = []
+        for obj in np.unique(owners):
+            if obj < 0 or int(obj) in exclude:
+                continue
+            has = owners == obj
+            first = np.argmax(has, axis=1)
+            sel = np.flatnonzero(has.any(axis=1))
+            model_rows = rows[sel, first[sel]]
+            points = self.library.objects[int(obj)].feature(self.modality).points
+            found.append((int(obj), (q.sift.points[sel], points[model_rows].astype(np.float64))))
+        found.sort(key=lambda item: -len(item[1][0]))
+        return found[:self.config.max_candidates]
+
+    # -- declaring -----------------------------------------------------------------------
+
+    def decide(self, scores: ClusterScores) -> tuple[int, float] | None:
+        """Row of the declared object in ``scores`` and its score, or None."""
+        e, cfg = scores.evidence, self.config
+        if len(e.objects) == 0 or e.raw[:, 0].max() < cfg.min_inliers:
+            return None
+        if cfg.blending and self.library.blending is not None:
+            blended = blended_scores(self.library.blending, e, cfg.metafeatures)
+            blended[e.raw[:, 0] < cfg.min_inliers] = -np.inf
+            row = int(np.argmax(blended))
+            key = "metafeatures" if cfg.metafeatures else "plain"
+            threshold = (self.library.blending.thresholds[key] if cfg.blend_threshold is None
+                         else cfg.blend_threshold)
+            return (row, float(blended[row])) if blended[row] > threshold else None
+        return self._rules(e)
+
+    def _rules(self, e: ClusterEvidence) -> tuple[int, float] | None:
+        cfg = self.config
+        order = np.argsort(-e.raw[:, 0], kind="stable")
+        best = int(order[0])
+        second = e.raw[order[1], 0] if len(order) > 1 else 0.0
+        if second > 0 and e.raw[best, 0] / second < cfg.ratio_nn:
+            return None
+        if e.query_counts[1] > 0 and e.raw[best, 2] / e.query_counts[1] <= cfg.ratio_color:
+            return None
+        columns = [0, 1, 2] + ([3] if cfg.use_shape else [])
+        firsts = sum(e.raw[best, j] >= e.raw[:, j].max() for j in columns)
+        if firsts * 2 < len(columns):
+            return None
+        return best, float(e.raw[best, 0])
+
+    # -- the scene -----------------------------------------------------------------------
+
+    def detect(self, cloud: Any, times: StepTimes | None = None) -> list[Detection]:
+        times = times if times is not None else StepTimes()
+        scene = scene_arrays(cloud)
+        start = time.perf_counter()
+        rng = np.random.default_rng(self.config.seed)
+        table = find_table(scene.xyz, scene.gravity, self.config, rng)
+        candidates = object_pixels(scene.xyz, table, self.config)
+        min_points = self._min_points(scene.camera)
+        masks = cluster_pixels(scene.xyz, candidates, self.config, min_points)
+        times.add("Segmentation", start)
+        accepted = self._detect_clusters(scene, masks, times)
+        if self.config.undersegmentation and accepted:
+            start = time.perf_counter()
+            rest = self._unexplained(scene, accepted, min_points)
+            times.add("Segmentation", start)
+            accepted += self._detect_clusters(scene, rest, times)
+        if self.config.scene_consistency:
+            start = time.perf_counter()
+            accepted = self._consistent(scene, accepted)
+            times.add("Scene consistency", start)
+        return [Detection(self.library.objects[h.obj].label, h.pose, h.score)
+                for h in accepted]
+
+    def _min_points(self, camera: Camera) -> int:
+        return max(20, int(self.config.min_cluster_points * camera.width * camera.height
+                           / REFERENCE_PIXELS))
+
+    def _detect_clusters(self, scene: SceneArrays, masks: list[np.ndarray],
+                         times: StepTimes) -> list[_Hypothesis]:
+        found = []
+        for mask in masks:
+            scores = self.score_cluster(scene.rgb, scene.xyz, mask, scene.camera, times=times)
+            decision = self.decide(scores)
+            if decision is None:
+                continue
+            row, score = decision
+            e = scores.evidence
+            found.append(_Hypothesis(int(e.objects[row]), scores.poses[row], score,
+                                     float(e.raw[row, 1:].sum()), mask))
+        return found
+
+    def _unexplained(self, scene: SceneArrays, accepted: list[_Hypothesis],
+                     min_points: int) -> list[np.ndarray]:
+        """Pixels of the accepted clusters that the accepted objects do not explain,
+        re-segmented (Section 2.2.4.4)."""
+        left = np.zeros(scene.xyz.shape[:2], bool)
+        for h in accepted:
+            model = self.library.objects[h.obj]
+            rows, cols = np.nonzero(h.mask)
+            local = transform(invert(h.pose), scene.xyz[rows, cols].astype(np.float64))
+            tree = model.feature("color").tree
+            dist, _ = tree.query(local, k=1, distance_upper_bound=0.015)
+            outside = ~np.isfinite(dist)
+            left[rows[outside], cols[outside]] = True
+        return cluster_pixels(scene.xyz, left, self.config, min_points)
+
+    def _consistent(self, scene: SceneArrays, accepted: list[_Hypothesis]) -> list[_Hypothesis]:
+        kept: list[_Hypothesis] = []
+        for h in sorted(accepted, key=lambda h: -h.verification):
+            if self._supported(scene, h) < self.config.consistency_min_fraction:
+                continue
+            model = self.library.objects[h.obj]
+            centre = h.pose[:3, 3]
+            if any(k.obj == h.obj and np.linalg.norm(k.pose[:3, 3] - centre)
+                   < 0.5 * model.diameter for k in kept):
+                continue
+            kept.append(h)
+        return kept
+
+    def _supported(self, scene: SceneArrays, h: _Hypothesis) -> float:
+        """Of the model points the pose puts in view, the fraction the observed depth
+        agrees with rather than sees through (Section 2.2.4.5)."""
+        model = self.library.objects[h.obj]
+        cloud = model.cloud[:: max(1, len(model.cloud) // 2000)].astype(np.float64)
+        points = transform(h.pose, cloud)
+        points = points[points[:, 2] > 0.05]
+        uv = np.rint(scene.camera.project(points)).astype(np.int64)
+        inside = ((uv[:, 0] >= 0) & (uv[:, 0] < scene.camera.width) & (uv[:, 1] >= 0)
+                  & (uv[:, 1] < scene.camera.height))
+        observed = scene.xyz[uv[inside, 1], uv[inside, 0], 2]
+        z = points[inside, 2]
+        known = np.isfinite(observed)
+        agree = np.abs(observed[known] - z[known]) < 0.02
+        through = observed[known] > z[known] + 0.02
+        total = agree.sum() + through.sum()
+        return float(agree.sum() / total) if total else 0.0

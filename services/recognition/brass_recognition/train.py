@@ -1,0 +1,67 @@
+"""``python -m brass_recognition.train``: render turntable training views of object mesh
+folders and write a model library (FORMAT.md) ready to push as a dataset's ``objects/``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import ModelLibraryError, RecognitionInputError
+from .scenes_objects import OBJECTS_ROOT, library_labels
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m brass_recognition.train",
+        description="Train instance-recognition object models from textured mesh folders "
+                    "(rendered on a virtual turntable) into a model library folder; push its "
+                    "parent with `brass dataset push` and map it as candidate_objects.")
+    parser.add_argument("out", type=Path, help="library folder to write (e.g. models/objects)")
+    parser.add_argument("labels", nargs="*", help="object folder names (default: the "
+                        "benchmark's default library)")
+    parser.add_argument("--objects-root", type=Path, default=OBJECTS_ROOT,
+                        help=f"folder of object mesh folders ({OBJECTS_ROOT})")
+    parser.add_argument("--views", type=int, default=36, help="turntable views per object (36)")
+    parser.add_argument("--resolution", type=int, default=1,
+                        help="pixel stride of the dense features: 1 is every pixel (1)")
+    parser.add_argument("--blending-examples", type=int, default=1000,
+                        help="simulated occlusions to train blending on; 0 turns it off (1000)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from tqdm import tqdm
+
+    from .scenes import render_training_views
+    from .training import train_library
+
+    args = _parser().parse_args(argv)
+    labels = args.labels or library_labels()
+    started = time.perf_counter()
+    with tqdm(total=100, unit="%", desc="train", file=sys.stderr, disable=args.quiet) as bar:
+        def show(fraction: float, message: str) -> None:
+            bar.n = round(fraction * 100)
+            bar.set_postfix_str(message[:40], refresh=True)
+
+        try:
+            views = {}
+            for n, label in enumerate(labels):
+                views[label] = render_training_views(args.objects_root / label, args.views)
+                show(0.3 * (n + 1) / len(labels), f"rendered {label}")
+            train_library(views, args.out, resolution=args.resolution,
+                          blending_examples=args.blending_examples,
+                          progress=lambda f, m: show(0.3 + 0.7 * f, m))
+        except (RecognitionInputError, ModelLibraryError, ValueError, FileNotFoundError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    print(f"trained {len(labels)} objects into {args.out} in "
+          f"{time.perf_counter() - started:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""Multimodal blending: the ranking SVM learns to put the true object first from examples,
+and its threshold separates declared objects from imposters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from brass_recognition.blending import (
+    ClusterEvidence,
+    Example,
+    blend_features,
+    blended_scores,
+    train_weights,
+)
+
+
+def evidence(rng: np.random.Generator, truth: int | None, n: int = 4) -> ClusterEvidence:
+    """Noisy scores in which, when present, the true object explains more features; its
+    colour score is only informative on saturated images."""
+    saturation = rng.uniform(0, 1)
+    raw = rng.uniform(0, 20, (n, 4))
+    if truth is not None:
+        raw[truth, 0] += 25
+        raw[truth, 1] += 15
+        raw[truth, 2] += 30 * saturation
+    return ClusterEvidence(np.arange(n), raw, np.array([60.0, 60.0, 60.0]), saturation,
+                           rng.uniform(0, 1), rng.uniform(0.1, 0.6, n))
+
+
+def examples(seed: int, count: int) -> list[Example]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        truth = None if rng.random() < 0.3 else int(rng.integers(4))
+        out.append(Example(evidence(rng, truth), truth))
+    return out
+
+
+def accuracy(blending, test: list[Example], metafeatures: bool) -> float:
+    key = "metafeatures" if metafeatures else "plain"
+    right = 0
+    for ex in test:
+        scores = blended_scores(blending, ex.evidence, metafeatures)
+        top = int(np.argmax(scores))
+        declared = scores[top] > blending.thresholds[key]
+        right += (ex.truth is None and not declared) or (declared and top == ex.truth)
+    return right / len(test)
+
+
+def test_products_of_metafeatures_and_scores():
+    e = evidence(np.random.default_rng(0), 1)
+    assert blend_features(e, metafeatures=False).shape == (4, 5)
+    assert blend_features(e, metafeatures=True).shape == (4, 8 * 5)
+
+
+@pytest.mark.slow
+def test_the_ranking_svm_learns_to_declare_the_true_object():
+    blending = train_weights(examples(1, 600))
+    test = examples(2, 300)
+    assert accuracy(blending, test, metafeatures=True) > 0.9
+    assert accuracy(blending, test, metafeatures=False) > 0.85
+
+
+def test_shuffled_training_labels_lose_the_ranking():
+    shuffled = train_weights(examples(1, 600), shuffle_labels=True)
+    learned = train_weights(examples(1, 600))
+    test = examples(2, 300)
+    assert accuracy(shuffled, test, True) < accuracy(learned, test, True) - 0.2

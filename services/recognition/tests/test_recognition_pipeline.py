@@ -1,0 +1,137 @@
+"""Training and detection end to end on rendered real scans: the trained mesh matches the
+scan, the library round-trips through its on-disk format, and detection finds the objects
+of rendered table scenes with correct labels and poses and declares nothing else."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from brass_recognition.config import DetectionConfig
+from brass_recognition.model import ModelLibrary
+from brass_recognition.recognizer import Recognizer
+from brass_recognition.scenes_layout import compose_scene
+from brass_recognition.scenes_objects import load_scan
+from scipy.spatial import cKDTree
+
+import brass
+from brass_datasets.render import Scene, TexturedMesh, backproject, look_at
+
+from .recognition_fixtures import LABELS, scene_cloud
+
+pytestmark = pytest.mark.slow
+
+
+def add_s(estimate: np.ndarray, truth: np.ndarray, points: np.ndarray) -> float:
+    """Mean distance from each model point under the true pose to the closest model point
+    under the estimate (ADD-S: symmetric objects count as found in any equivalent pose)."""
+    moved = points @ estimate[:3, :3].T + estimate[:3, 3]
+    expected = points @ truth[:3, :3].T + truth[:3, 3]
+    return float(cKDTree(moved).query(expected)[0].mean())
+
+
+def test_the_trained_mesh_and_features_lie_on_the_scan(library_dir):
+    library = ModelLibrary.load(library_dir)
+    assert library.labels == sorted(LABELS)
+    for obj in library.objects:
+        scan = cKDTree(load_scan(obj.label).mesh.vertices)
+        mesh_error, _ = scan.query(obj.mesh_vertices)
+        assert np.median(mesh_error) < 0.003, obj.label
+        for name in ("sift", "color", "shape"):
+            model = obj.features[name]
+            assert len(model) > 100, (obj.label, name)
+            error, _ = scan.query(model.points)
+            assert np.median(error) < 0.004, (obj.label, name)
+
+
+def test_detection_finds_the_objects_with_their_poses(library_dir, test_scenes):
+    recognizer = Recognizer(ModelLibrary.load(library_dir),
+                            config=DetectionConfig(blending=False))
+    correct = present = declared = 0
+    for scene in test_scenes:
+        truth = {o.label: o for o in scene.objects}
+        present += len(truth)
+        detections = recognizer.detect(scene_cloud(scene))
+        declared += len(detections)
+        for d in detections:
+            assert d.label in truth, f"declared {d.label} in a scene of {sorted(truth)}"
+            expected = truth[d.label]
+            assert add_s(d.pose, expected.camera_from_object, expected.model_points) < (
+                0.1 * expected.diameter), d.label
+            correct += 1
+        assert len({d.label for d in detections}) == len(detections)
+    assert declared == correct
+    assert correct >= 0.6 * present, f"found {correct} of {present}"
+
+
+def test_an_object_outside_the_library_is_not_declared(library_dir):
+    recognizer = Recognizer(ModelLibrary.load(library_dir),
+                            config=DetectionConfig(blending=False))
+    rng = np.random.default_rng(11)
+    scene = compose_scene([load_scan("soap"), load_scan("blue_cup")], [True, True], rng,
+                          width=320)
+    assert recognizer.detect(scene_cloud(scene)) == []
+
+
+def test_a_table_without_objects_gives_no_detections(library_dir, test_scenes):
+    recognizer = Recognizer(ModelLibrary.load(library_dir),
+                            config=DetectionConfig(blending=False))
+    k = test_scenes[0].intrinsics
+    world = Scene()
+    world.add(TexturedMesh.plane(1.2, 1.2, TexturedMesh.chessboard()), np.eye(4))
+    camera = look_at([0.0, -0.6, 0.5], [0.0, 0.0, 0.0])
+    render = world.render(k, camera)
+    gravity = np.linalg.inv(camera)[:3, :3] @ np.array([0.0, 0.0, -1.0])
+    cloud = brass.PointCloud(backproject(render.depth, k), rgb=render.rgb, gravity=gravity,
+                             intrinsics=brass.CameraIntrinsics(width=k.width, height=k.height,
+                                                               fx=k.fx, fy=k.fy, cx=k.cx,
+                                                               cy=k.cy))
+    assert recognizer.detect(cloud) == []
+
+
+def _yaw(angle: float, x: float) -> np.ndarray:
+    pose = np.eye(4)
+    c, s = np.cos(angle), np.sin(angle)
+    pose[:2, :2] = [[c, -s], [s, c]]
+    pose[0, 3] = x
+    return pose
+
+
+def test_touching_objects_are_recovered_from_one_cluster(library_dir, test_scenes):
+    """Two objects pressed together form one cluster; the first pass declares one of them,
+    and removing its points and re-segmenting finds the other (Section 2.2.4.4)."""
+    shampoo, poker = load_scan("shampoo"), load_scan("poker_1")
+    world = Scene()
+    world.add(TexturedMesh.plane(1.2, 1.2, TexturedMesh.chessboard()), np.eye(4))
+    world.add(shampoo.mesh, _yaw(0.3, 0.0) @ shampoo.table_from_object)
+    gap = shampoo.footprint_radius + poker.footprint_radius - 0.035
+    world.add(poker.mesh, _yaw(1.2, gap) @ poker.table_from_object)
+    k = test_scenes[0].intrinsics
+    camera = look_at([0.05, -0.45, 0.45], [0.05, 0.0, 0.03])
+    render = world.render(k, camera)
+    cloud = brass.PointCloud(
+        backproject(render.depth, k), rgb=render.rgb,
+        gravity=np.linalg.inv(camera)[:3, :3] @ np.array([0.0, 0.0, -1.0]),
+        intrinsics=brass.CameraIntrinsics(width=k.width, height=k.height, fx=k.fx, fy=k.fy,
+                                          cx=k.cx, cy=k.cy))
+    library = ModelLibrary.load(library_dir)
+    once = Recognizer(library, config=DetectionConfig(blending=False, undersegmentation=False))
+    twice = Recognizer(library, config=DetectionConfig(blending=False))
+    assert len(once.detect(cloud)) == 1
+    assert sorted(d.label for d in twice.detect(cloud)) == ["poker_1", "shampoo"]
+
+
+def _found(recognizer: Recognizer, scenes: list) -> int:
+    found = 0
+    for scene in scenes:
+        truth = {o.label for o in scene.objects}
+        found += len({d.label for d in recognizer.detect(scene_cloud(scene))} & truth)
+    return found
+
+
+def test_dense_models_and_queries_find_more_than_sparse_keypoints(library_dir, test_scenes):
+    """The trend of the source's Table 2.6: dense features recall more objects."""
+    library = ModelLibrary.load(library_dir)
+    dense = Recognizer(library, config=DetectionConfig(blending=False))
+    sparse = Recognizer(library, config=DetectionConfig(blending=False, keypoint_models=True,
+                                                        keypoint_queries=True))
+    assert _found(dense, test_scenes) > _found(sparse, test_scenes)

@@ -1,0 +1,93 @@
+"""The building blocks on small synthetic data: RANSAC pose from correspondences with
+outliers (Algorithm 1), verification counts (Algorithm 2), dense SIFT, voxel averaging and
+the scene consistency check."""
+
+from __future__ import annotations
+
+import numpy as np
+from brass_recognition.config import DetectionConfig, FeatureConfig
+from brass_recognition.features import DenseSift, cell_pixels
+from brass_recognition.geometry import transform, voxel_groups
+from brass_recognition.model import FeatureModel
+from brass_recognition.pose import ransac_pose
+from brass_recognition.recognizer import Recognizer, _Hypothesis, scene_arrays
+from brass_recognition.verification import verify
+from scipy.spatial.transform import Rotation
+
+import brass
+
+from .test_recognition_errors import K, table_cloud, tiny_library
+
+
+def random_pose(seed: int) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.random(random_state=seed).as_matrix()
+    pose[:3, 3] = [0.1, -0.05, 0.8]
+    return pose
+
+
+def test_ransac_recovers_the_pose_despite_most_correspondences_being_wrong():
+    rng = np.random.default_rng(0)
+    model = rng.uniform(-0.05, 0.05, (200, 3))
+    pose = random_pose(1)
+    query = transform(pose, model) + rng.normal(0, 0.001, model.shape)
+    wrong = rng.random(len(model)) < 0.7
+    query[wrong] = transform(pose, rng.uniform(-0.05, 0.05, (wrong.sum(), 3)))
+    found = ransac_pose(query, model, 400, 0.01, np.random.default_rng(1))
+    assert found.inliers >= (~wrong).sum() * 0.95
+    assert np.abs(found.camera_from_object - pose).max() < 0.01
+
+
+def test_ransac_without_enough_correspondences_scores_zero():
+    assert ransac_pose(np.zeros((2, 3)), np.zeros((2, 3)), 10, 0.01,
+                       np.random.default_rng(0)).inliers == 0
+
+
+def test_verification_counts_features_explained_by_the_pose():
+    rng = np.random.default_rng(2)
+    points = rng.uniform(-0.05, 0.05, (300, 3)).astype(np.float32)
+    descriptors = rng.random((300, 8)).astype(np.float32)
+    model = FeatureModel(points, descriptors)
+    pose = random_pose(3)
+    seen = transform(pose, points[:100].astype(np.float64))
+    assert verify(model, pose, seen, descriptors[:100], 0.005, 0.1) == 100
+    # the right places with other descriptors, or the right descriptors elsewhere: nothing
+    assert verify(model, pose, seen, rng.random((100, 8)).astype(np.float32), 0.005, 0.1) < 5
+    assert verify(model, random_pose(4), seen, descriptors[:100], 0.005, 0.1) < 5
+
+
+def test_dense_sift_is_metric_a_patch_twice_as_far_describes_alike():
+    rng = np.random.default_rng(5)
+    texture = (rng.random((40, 40)) * 255).astype(np.float32)
+    import cv2
+    near = cv2.resize(texture, (320, 320), interpolation=cv2.INTER_LINEAR)
+    far = cv2.resize(texture, (160, 160), interpolation=cv2.INTER_LINEAR)
+    config = FeatureConfig()
+    d_near, _ = DenseSift(near).describe(np.array([160]), np.array([160]),
+                                          cell_pixels(np.array([0.5]), 500.0, config))
+    d_far, _ = DenseSift(far).describe(np.array([80]), np.array([80]),
+                                        cell_pixels(np.array([1.0]), 500.0, config))
+    d_other, _ = DenseSift(far).describe(np.array([40]), np.array([110]),
+                                          cell_pixels(np.array([1.0]), 500.0, config))
+    assert np.linalg.norm(d_near - d_far) < 0.5 * np.linalg.norm(d_near - d_other)
+    assert abs(np.linalg.norm(d_near) - 1) < 1e-5
+
+
+def test_voxel_groups_average_within_each_voxel():
+    points = np.array([[0.001, 0.001, 0.001], [0.002, 0.003, 0.004], [0.012, 0.0, 0.0]])
+    groups = voxel_groups(points, 0.005)
+    assert groups.count == 2
+    means = groups.mean(np.array([[1.0], [3.0], [10.0]]))
+    assert sorted(means.ravel().tolist()) == [2.0, 10.0]
+
+
+def test_a_hypothesis_floating_in_front_of_the_table_is_inconsistent():
+    recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
+    scene = scene_arrays(brass.PointCloud(table_cloud(0.6), rgb=np.zeros((48, 64, 3), np.uint8),
+                                          intrinsics=K))
+    mask = np.ones((48, 64), bool)
+    on_table, floating = np.eye(4), np.eye(4)
+    on_table[2, 3] = 0.6 + 0.03     # the cube's near face on the table surface
+    floating[2, 3] = 0.4            # where the camera sees the table through it
+    assert recognizer._supported(scene, _Hypothesis(0, on_table, 1, 1, mask)) > 0.3
+    assert recognizer._supported(scene, _Hypothesis(0, floating, 1, 1, mask)) == 0.0
