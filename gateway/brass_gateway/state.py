@@ -47,10 +47,12 @@ class GatewayState:
     def materializer(self) -> Any:
         """The worker cache's materializer when ``settings.materialize_cache`` is set."""
         if self._materializer is None and self.settings.materialize_cache is not None:
+            from brass_registry.blobs import blob_store_from_env
             from brass_registry.materialize import LocalMaterializer
 
-            self._materializer = LocalMaterializer(self.datasets.blobs,
-                                                   self.settings.materialize_cache)
+            # the configured object store (S3 too), as the workers' own materializer has it
+            blobs = blob_store_from_env(self.settings.home / "datasets")
+            self._materializer = LocalMaterializer(blobs, self.settings.materialize_cache)
         return self._materializer
 
     def __post_init__(self) -> None:
