@@ -160,6 +160,30 @@ services:
               "--redis", "redis://redis:6379/0", "--home", "/brass/home",
               "--payload-dir", "/brass/payloads"]
 
+  instance_recognition:
+    <<: *worker
+    environment:
+      <<: *environment
+      OMP_NUM_THREADS: "1"
+      OPENBLAS_NUM_THREADS: "1"
+      BRASS_SERVICE: brass/instance_recognition@1.0.0
+    command: ["python", "-m", "brass.worker", "--service", "brass/instance_recognition@1.0.0",
+              "--entry", "brass_recognition.service:InstanceRecognition",
+              "--redis", "redis://redis:6379/0", "--home", "/brass/home",
+              "--payload-dir", "/brass/payloads"]
+
+  scanner_control:
+    <<: *worker
+    environment:
+      <<: *environment
+      OMP_NUM_THREADS: "1"
+      OPENBLAS_NUM_THREADS: "1"
+      BRASS_SERVICE: brass/scanner_control@1.0.0
+    command: ["python", "-m", "brass.worker", "--service", "brass/scanner_control@1.0.0",
+              "--entry", "brass_scanner_control.service:ScannerControl",
+              "--redis", "redis://redis:6379/0", "--home", "/brass/home",
+              "--payload-dir", "/brass/payloads"]
+
 volumes:
   redis-data:
   home:

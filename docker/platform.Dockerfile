@@ -17,6 +17,7 @@ RUN pip install -q $PIP_OPTIONS "fastapi>=0.110" "uvicorn[standard]>=0.29" "hire
  && pip install -q $PIP_OPTIONS --no-build-isolation /src/datasets /src/services/cloth \
       /src/services/pointcloud_filter /src/services/grasp_outcomes \
       /src/services/cloth_disambiguation /src/services/cloth_reconfigure \
+      /src/services/recognition /src/services/scanner_control \
  && rm -rf /src && python -m compileall -q /opt/brass/lib \
  && mkdir -p /brass/home/datasets /brass/home/cache && chown -R 10001:10001 /brass/home
 USER 10001:10001

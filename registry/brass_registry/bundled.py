@@ -29,6 +29,7 @@ BUNDLED = (
     BundledService("brass/cloth_reconfigure", "brass_cloth_reconfigure.service:ClothReconfigure"),
     BundledService("brass/instance_recognition",
                    "brass_recognition.service:InstanceRecognition"),
+    BundledService("brass/scanner_control", "brass_scanner_control.service:ScannerControl"),
 )
 
 

@@ -1,0 +1,26 @@
+"""Helpers the scanner's tests share: the shared scans' folder and small rig
+settings. Not a conftest.py: the repository's root conftest owns that module name."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from brass_scanner_control.sim import SimSettings
+
+OBJECTS = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "objects"
+OBJECTS = OBJECTS.resolve()
+
+
+def small_settings(**overrides: object) -> SimSettings:
+    values: dict[str, object] = {"stops": 4, "canon_scale": 0.06, "carmine_rgb_scale": 0.25,
+                                 "depth_scale": 0.5, "cameras": (3, 5), "seed": 3}
+    values.update(overrides)
+    return SimSettings(**values)  # type: ignore[arg-type]
+
+
+def scans_or_skip() -> Path:
+    """The shared scans' folder, or the test is skipped saying where they were looked for."""
+    if not OBJECTS.is_dir():
+        pytest.skip(f"the object scans are not at {OBJECTS}")
+    return OBJECTS
