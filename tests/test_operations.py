@@ -25,7 +25,9 @@ def test_metrics_count_calls_per_service_version_method(platform):
 
     cloud = brass.PointCloud(xyz=[[0, 0, 0], [1, 1, 1]])
     service.crop(cloud, [0, 0, 0], [0.5, 0.5, 0.5], False)
-    text = httpx.get(f"{platform.url}/metrics").text
+    assert httpx.get(f"{platform.url}/metrics").status_code == 401   # operators only
+    with platform.http() as http:
+        text = http.get("/metrics").text
     line = next(line for line in text.splitlines() if line.startswith("brass_calls_total{")
                 and 'method="crop"' in line)
     assert 'service="brass/pointcloud_filter"' in line and 'version="1.0.0"' in line
@@ -101,7 +103,8 @@ def test_metrics_show_queue_depth(platform):
     jobs = [service.sleep.submit(1.0, "") for _ in range(3)]
 
     def gauges():
-        text = httpx.get(f"{platform.url}/metrics").text
+        with platform.http() as http:
+            text = http.get("/metrics").text
         lines = [line for line in text.splitlines() if 'service="test/queued"' in line]
         values = {line.split("{")[0]: float(line.rsplit(" ", 1)[1]) for line in lines}
         return values if values.get("brass_queue_depth", 0) >= 1 and values.get(

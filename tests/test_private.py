@@ -278,3 +278,19 @@ def test_scaling_policies_are_the_owners_and_hidden_with_the_service(platform, t
         assert f"{SECRET}@1.0.0" not in http.get("/v1/autoscale").json()["policies"]
     with client(platform, alice) as http:
         assert http.delete(f"/v1/services/{SECRET}/1.0.0/autoscale").status_code == 200
+
+
+def test_brass_load_service_private(platform, tenants, monkeypatch, capsys):
+    from brass._cli import load_service_main
+
+    alice, mallory = tenants
+    monkeypatch.setenv("BRASS_TOKEN", alice)
+    assert load_service_main([f"{OWNER}/cli_private", "--module", "brass_test_services:Echo",
+                              "--version", "1.0.0", "--private", "--url", platform.url]) == 0
+    assert "loaded" in capsys.readouterr().out
+    with client(platform, mallory) as http:
+        hidden = http.get(f"/v1/services/{OWNER}/cli_private")
+        unknown = http.get(f"/v1/services/{NEVER}")
+        same_as_unknown(hidden, unknown, f"{OWNER}/cli_private", NEVER)
+    with client(platform, alice) as http:
+        assert http.get(f"/v1/services/{OWNER}/cli_private").status_code == 200

@@ -166,8 +166,12 @@ def _install_routes(app: FastAPI, state: Any) -> None:
             return JSONResponse({"status": "unavailable", "reason": str(exc)}, 503)
         return JSONResponse({"status": "ready"})
 
-    @app.get("/metrics", tags=["operations"], summary="Prometheus metrics")
-    async def metrics() -> Response:
+    @app.get("/metrics", tags=["operations"],
+             summary="Prometheus metrics (an admin token: they name every service)")
+    async def metrics(request: Request) -> Response:
+        # The labels name private services too, so only operators read them.
+        authorize(await state().identify(request.headers.get("authorization")), Action.ADMIN,
+                  "metrics")
         return Response(generate_latest(state().metrics.registry),
                         media_type=CONTENT_TYPE_LATEST)
 

@@ -290,6 +290,12 @@ def load_service_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--min-replicas", type=int, help="autoscale: at least this many "
                         "(0: scale to zero when idle, start on the first call)")
     parser.add_argument("--max-replicas", type=int, help="autoscale: at most this many")
+    visibility = parser.add_mutually_exclusive_group()
+    visibility.add_argument("--private", action="store_true",
+                            help="only the namespace's owners see and call the service")
+    visibility.add_argument("--public", action="store_true",
+                            help="everyone with the call scope sees it (the default for a "
+                                 "new service)")
     parser.add_argument("--url", default=None, help="gateway URL")
     args = parser.parse_args(argv)
     if args.module and args.image:
@@ -301,7 +307,8 @@ def load_service_main(argv: list[str] | None = None) -> int:
         return 2
     try:
         with Client(args.url) as client:
-            result = client.load(manifest, args.replicas)
+            public = False if args.private else True if args.public else None
+            result = client.load(manifest, args.replicas, public=public)
             if args.min_replicas is not None or args.max_replicas is not None:
                 _autoscale(client, manifest, args.min_replicas, args.max_replicas)
     except BrassError as exc:

@@ -78,10 +78,16 @@ class Client:
         return ServiceManifest.model_validate({**data, "runtime": {"kind": "process",
                                                                    "entry": "remote:Service"}})
 
-    def load(self, manifest: ServiceManifest, replicas: int = 1) -> dict[str, Any]:
+    def load(self, manifest: ServiceManifest, replicas: int = 1,
+             public: bool | None = None) -> dict[str, Any]:
+        """Register a service version and start its replicas; ``public=False`` makes the
+        service private to its namespace's owners (None leaves its setting as it is)."""
         path = f"/v1/services/{manifest.namespace}/{manifest.name}/{manifest.version}"
-        return dict(self.put_json(path, {"manifest": manifest.model_dump(mode="json"),
-                                         "replicas": replicas}))
+        body: dict[str, Any] = {"manifest": manifest.model_dump(mode="json"),
+                                "replicas": replicas}
+        if public is not None:
+            body["public"] = public
+        return dict(self.put_json(path, body))
 
     def load_pipeline(self, spec: Any) -> dict[str, Any]:
         """Register a ``PipelineSpec`` (or its JSON as a dict); it is then called like a
