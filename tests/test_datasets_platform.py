@@ -138,16 +138,16 @@ def test_an_interrupted_push_resumes_with_what_is_missing(platform, tmp_path, mo
         raise Interrupted  # as if the user pressed ^C after the first batch landed
 
     with pytest.raises(Interrupted):
-        client.push(source, "lab/scans", on_batch=interrupt)
-    with pytest.raises(brass.NotFound, match="lab/scans does not exist"):
-        client.client.get_json("/v1/datasets/lab/scans/latest")  # no version yet
+        client.push(source, "lab/interrupted_scans", on_batch=interrupt)
+    with pytest.raises(brass.NotFound, match="lab/interrupted_scans does not exist"):
+        client.client.get_json("/v1/datasets/lab/interrupted_scans/latest")  # no version yet
     digests = sorted({hashlib.sha256(d).hexdigest() for d in files.values()})
-    left = client.missing(brass.DatasetRef.parse("lab/scans"), digests)
+    left = client.missing(brass.DatasetRef.parse("lab/interrupted_scans"), digests)
     assert 0 < len(left) < len(digests)  # some batches landed before the interruption
-    report = client.push(source, "lab/scans")
+    report = client.push(source, "lab/interrupted_scans")
     assert (report.version, report.files) == (1, 600)
     assert (report.uploaded_blobs, report.skipped_blobs) == (len(left), 600 - len(left))
-    assert client.missing(brass.DatasetRef.parse("lab/scans"), digests) == []
+    assert client.missing(brass.DatasetRef.parse("lab/interrupted_scans"), digests) == []
 
 
 def test_datasets_are_browsable_through_the_gateway(platform, tmp_path):

@@ -35,7 +35,7 @@ def test_calibrate_scan_and_build_a_model_through_the_platform(platform, tmp_pat
     shutil.copytree(objects_dir / "plastic_orange", meshes / "plastic_orange")
     empty = tmp_path / "empty"
     empty.mkdir()
-    mapping = {"scans": push(platform, empty, "lab/scans"),
+    mapping = {"scans": push(platform, empty, "scanlab/scans"),
                "objects": push(platform, meshes, "lab/meshes")}
     scanner = platform.connect(f"brass://{REF}", data_mapping=mapping, timeout_s=600)
 
@@ -52,7 +52,7 @@ def test_calibrate_scan_and_build_a_model_through_the_platform(platform, tmp_pat
     assert "Poisson reconstruction" in model["stages_s"]
 
     pulled = tmp_path / "pulled"
-    DatasetTransfer(platform.client(), progress=False).pull("lab/scans", pulled)
+    DatasetTransfer(platform.client(), progress=False).pull("scanlab/scans", pulled)
     reader = ObjectReader(LocalFolder(pulled / "plastic_orange"))
     assert reader.angles() == [0, 90, 180, 270]
     assert reader.mask("N5", 90).any()
