@@ -37,7 +37,7 @@ def library_dir(training_views: dict[str, list[Any]],
 
 
 @pytest.fixture(scope="session")
-def test_scenes() -> list[Any]:
+def table_scenes() -> list[Any]:
     from brass_recognition.scenes_layout import compose_scene
     from brass_recognition.scenes_objects import load_scan
 

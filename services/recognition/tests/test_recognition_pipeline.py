@@ -43,11 +43,11 @@ def test_the_trained_mesh_and_features_lie_on_the_scan(library_dir):
             assert np.median(error) < 0.004, (obj.label, name)
 
 
-def test_detection_finds_the_objects_with_their_poses(library_dir, test_scenes):
+def test_detection_finds_the_objects_with_their_poses(library_dir, table_scenes):
     recognizer = Recognizer(ModelLibrary.load(library_dir),
                             config=DetectionConfig(blending=False))
     correct = present = declared = 0
-    for scene in test_scenes:
+    for scene in table_scenes:
         truth = {o.label: o for o in scene.objects}
         present += len(truth)
         detections = recognizer.detect(scene_cloud(scene))
@@ -72,10 +72,10 @@ def test_an_object_outside_the_library_is_not_declared(library_dir):
     assert recognizer.detect(scene_cloud(scene)) == []
 
 
-def test_a_table_without_objects_gives_no_detections(library_dir, test_scenes):
+def test_a_table_without_objects_gives_no_detections(library_dir, table_scenes):
     recognizer = Recognizer(ModelLibrary.load(library_dir),
                             config=DetectionConfig(blending=False))
-    k = test_scenes[0].intrinsics
+    k = table_scenes[0].intrinsics
     world = Scene()
     world.add(TexturedMesh.plane(1.2, 1.2, TexturedMesh.chessboard()), np.eye(4))
     camera = look_at([0.0, -0.6, 0.5], [0.0, 0.0, 0.0])
@@ -96,7 +96,7 @@ def _yaw(angle: float, x: float) -> np.ndarray:
     return pose
 
 
-def test_touching_objects_are_recovered_from_one_cluster(library_dir, test_scenes):
+def test_touching_objects_are_recovered_from_one_cluster(library_dir, table_scenes):
     """Two objects pressed together form one cluster; the first pass declares one of them,
     and removing its points and re-segmenting finds the other (Section 2.2.4.4)."""
     shampoo, poker = load_scan("shampoo"), load_scan("poker_1")
@@ -105,7 +105,7 @@ def test_touching_objects_are_recovered_from_one_cluster(library_dir, test_scene
     world.add(shampoo.mesh, _yaw(0.3, 0.0) @ shampoo.table_from_object)
     gap = shampoo.footprint_radius + poker.footprint_radius - 0.035
     world.add(poker.mesh, _yaw(1.2, gap) @ poker.table_from_object)
-    k = test_scenes[0].intrinsics
+    k = table_scenes[0].intrinsics
     camera = look_at([0.05, -0.45, 0.45], [0.05, 0.0, 0.03])
     render = world.render(k, camera)
     cloud = brass.PointCloud(
@@ -128,10 +128,10 @@ def _found(recognizer: Recognizer, scenes: list) -> int:
     return found
 
 
-def test_dense_models_and_queries_find_more_than_sparse_keypoints(library_dir, test_scenes):
+def test_dense_models_and_queries_find_more_than_sparse_keypoints(library_dir, table_scenes):
     """The trend of the source's Table 2.6: dense features recall more objects."""
     library = ModelLibrary.load(library_dir)
     dense = Recognizer(library, config=DetectionConfig(blending=False))
     sparse = Recognizer(library, config=DetectionConfig(blending=False, keypoint_models=True,
                                                         keypoint_queries=True))
-    assert _found(dense, test_scenes) > _found(sparse, test_scenes)
+    assert _found(dense, table_scenes) > _found(sparse, table_scenes)

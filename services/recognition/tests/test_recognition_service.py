@@ -37,10 +37,10 @@ def in_process(root) -> InstanceRecognition:
     return service
 
 
-def test_the_service_answers_poses_and_labels(library_dir, test_scenes, tmp_path):
+def test_the_service_answers_poses_and_labels(library_dir, table_scenes, tmp_path):
     shutil.copytree(library_dir, tmp_path / "objects")
     service = in_process(tmp_path)
-    scene = max(test_scenes, key=lambda s: len(s.objects))
+    scene = max(table_scenes, key=lambda s: len(s.objects))
     poses, labels = service.detect_objects(point_cloud=scene_cloud(scene))
     truth = {o.label: o.camera_from_object for o in scene.objects}
     assert labels and set(labels) <= set(truth)
@@ -60,10 +60,10 @@ def test_a_corrupt_model_dataset_names_the_file_in_the_dataset(library_dir, tmp_
         in_process(tmp_path)
 
 
-def test_detect_objects_through_the_gateway(platform, models_dataset, test_scenes):
+def test_detect_objects_through_the_gateway(platform, models_dataset, table_scenes):
     proxy = platform.connect(f"brass://{SERVICE}",
                              data_mapping={"candidate_objects": models_dataset})
-    scene = max(test_scenes, key=lambda s: len(s.objects))
+    scene = max(table_scenes, key=lambda s: len(s.objects))
     poses, labels = proxy.detect_objects(point_cloud=scene_cloud(scene))
     truth = {o.label: o.camera_from_object for o in scene.objects}
     assert labels and set(labels) <= set(truth)
@@ -72,10 +72,10 @@ def test_detect_objects_through_the_gateway(platform, models_dataset, test_scene
 
 
 def test_an_unorganized_cloud_is_a_422_naming_the_input(platform, models_dataset,
-                                                         test_scenes):
+                                                         table_scenes):
     proxy = platform.connect(f"brass://{SERVICE}",
                              data_mapping={"candidate_objects": models_dataset})
-    scene = test_scenes[0]
+    scene = table_scenes[0]
     flat = brass.PointCloud(scene.points.reshape(-1, 3), rgb=scene.rgb.reshape(-1, 3))
     with pytest.raises(brass.ValidationError, match="input 'point_cloud'.*organized") as err:
         proxy.detect_objects(point_cloud=flat)
@@ -95,12 +95,12 @@ def test_a_corrupt_model_dataset_is_a_422_naming_the_file(platform, library_dir,
         proxy.detect_objects(point_cloud=cloud)
 
 
-def test_the_bundled_filter_then_detect_pipeline(platform, models_dataset, test_scenes):
+def test_the_bundled_filter_then_detect_pipeline(platform, models_dataset, table_scenes):
     """``brass up`` registers the source's pipeline: the robot's own links removed from the
     cloud (organized, so the image survives), then recognition, server-side. A link box
     over one object hides it; the others are still found, with the same poses as when the
     bundled service is called alone."""
-    scene = max(test_scenes, key=lambda s: len(s.objects))
+    scene = max(table_scenes, key=lambda s: len(s.objects))
     cloud = scene_cloud(scene)
     alone = platform.connect("brass://brass/instance_recognition",
                              data_mapping={"candidate_objects": models_dataset})
