@@ -22,7 +22,7 @@ from brass_datasets.render import (
     project,
 )
 
-OBJECTS = Path("/work/shared/data/objects")
+OBJECTS = Path(__file__).resolve().parents[3] / "shared" / "data" / "objects"
 SMALL = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)
 
 

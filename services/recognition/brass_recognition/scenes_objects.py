@@ -21,6 +21,7 @@ the turntable and the tables of the test scenes use the same resting face.
 from __future__ import annotations
 
 import functools
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +30,10 @@ import trimesh
 
 from brass_datasets.render import TexturedMesh
 
-OBJECTS_ROOT = Path("/work/shared/data/objects")
+#: The real textured scans (``<label>/textured.obj`` folders): ``BRASS_OBJECT_SCANS``, else the
+#: ``shared/data/objects`` folder beside the repository's checkout.
+OBJECTS_ROOT = Path(os.environ.get("BRASS_OBJECT_SCANS")
+                    or Path(__file__).resolve().parents[3].parent / "shared" / "data" / "objects")
 
 LIBRARY_ORDER: tuple[str, ...] = (
     "shampoo", "plastic_banana", "stapler_1", "blue_cup", "large_marker",
