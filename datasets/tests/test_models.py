@@ -4,6 +4,7 @@ distance field's signs match an independent inside test."""
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -19,7 +20,8 @@ from brass_datasets.models import ExportedModels, ModelFormat, ModelOptions, exp
 from brass_datasets.sdf_grid import SignedDistanceGrid, signed_distances
 from brass_datasets.sdformat import check_sdformat, sdformat_library
 
-OBJECTS = Path(__file__).resolve().parents[3] / "shared" / "data" / "objects"
+OBJECTS = Path(os.environ.get("BRASS_OBJECT_SCANS")
+               or Path(__file__).resolve().parents[3] / "shared" / "data" / "objects")
 BOX = (0.1, 0.2, 0.05)  # metres; resting on its largest face
 BOX_MASS = 2.0
 needs_objects = pytest.mark.skipif(not (OBJECTS / "plastic_banana").is_dir(),

@@ -3,6 +3,7 @@ instance ids, shading, the depth-noise model's statistics and back-projection.""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,8 @@ from brass_datasets.render import (
     project,
 )
 
-OBJECTS = Path(__file__).resolve().parents[3] / "shared" / "data" / "objects"
+OBJECTS = Path(os.environ.get("BRASS_OBJECT_SCANS")
+               or Path(__file__).resolve().parents[3] / "shared" / "data" / "objects")
 SMALL = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)
 
 

@@ -3,13 +3,14 @@ settings. Not a conftest.py: the repository's root conftest owns that module nam
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 from brass_scanner_control.sim import SimSettings
 
-OBJECTS = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "objects"
-OBJECTS = OBJECTS.resolve()
+OBJECTS = Path(os.environ.get("BRASS_OBJECT_SCANS")
+               or Path(__file__).resolve().parents[4] / "shared" / "data" / "objects")
 
 
 def small_settings(**overrides: object) -> SimSettings:
