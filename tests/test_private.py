@@ -101,6 +101,7 @@ def test_a_private_service_answers_others_like_an_unknown_one(platform, tenants,
     with client(platform, mallory) as http:
         hidden = http.request(verb, path.format(SECRET), json=body)
         unknown = http.request(verb, path.format(NEVER), json=body)
+    assert hidden.status_code == 404, hidden.text
     same_as_unknown(hidden, unknown, SECRET, NEVER)
 
 

@@ -38,6 +38,7 @@ from brass._exceptions import BadRequest, NotFound, PayloadTooLarge, ValidationE
 from brass._references import DatasetRef
 from brass._resources import clean_path
 from brass._tar import NotAFile, TarFormatError, tar_members, tar_parts
+from brass_gateway.calls import read_body
 
 from .blobs import BlobStore, Data, check_digest, missing, put_chunks
 from .dataset_access import DatasetAccess, NamespaceOwners
@@ -114,17 +115,6 @@ async def _spool(request: Request, limit: int) -> IO[bytes]:
         body.write(chunk)
     body.seek(0)
     return body
-
-
-async def _body(request: Request, limit: int) -> bytes:
-    """The request body in memory (batches of blobs are bounded by ``limit``)."""
-    chunks, size = [], 0
-    async for chunk in request.stream():
-        size += len(chunk)
-        if size > limit:
-            raise PayloadTooLarge(f"upload over {limit} bytes: send it in parts")
-        chunks.append(chunk)
-    return b"".join(chunks)
 
 
 def _store_tar(blobs: BlobStore, body: bytes) -> dict[str, int]:
@@ -265,7 +255,7 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
     @router.post("/v1/blobs", summary="Upload a tar of blobs named by SHA-256 (push, step 2)")
     async def put_blobs(request: Request) -> dict[str, Any]:
         authorize(await who(request), Action.DATASET_WRITE, "blobs")
-        body = await _body(request, BATCH_LIMIT)
+        body = await read_body(request, BATCH_LIMIT)  # bounded: send batches in parts
         return await run_in_threadpool(_store_tar, store.blobs, body)
 
     @router.post("/v1/datasets/{ns}/{name}/versions",
