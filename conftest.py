@@ -121,7 +121,9 @@ class Platform:
 
 def start_platform(home: Path, extra_env: dict[str, str] | None = None,
                    args: tuple[str, ...] = ()) -> Platform:
+    # The recognition benchmark takes minutes to prepare: only its own test asks for it.
     env = {**os.environ, "BRASS_HOME": str(home), "BRASS_VISIBILITY_TIMEOUT": "2",
+           "BRASS_PREPARE_BUNDLED": "0",
            "PYTHONPATH": os.pathsep.join([str(TESTS), str(EXAMPLES / "instance_recognition"),
                                           os.environ.get("PYTHONPATH", "")]),
            **(extra_env or {})}

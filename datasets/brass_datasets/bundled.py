@@ -90,15 +90,20 @@ def write_crop_benchmark(root: Path, cases: int = 12, seed: int = 8) -> Benchmar
 @dataclass(frozen=True)
 class BundledDataset:
     """A dataset ``brass up`` registers: ``write`` puts its files in an empty folder; a
-    benchmark dataset also has its ``spec``."""
+    benchmark dataset also has its ``spec``. A ``deferred`` one takes minutes to write
+    (rendering, training), so ``brass up`` registers it from a background process once the
+    platform serves (``brass_registry.deferred``); its ``fingerprint`` is a digest of all it
+    is made from, so that it is made once, not at every ``brass up``."""
 
     dataset: str
     write: Callable[[Path], Any]
     spec: Callable[[], BenchmarkSpec] | None = None
+    deferred: bool = False
+    fingerprint: Callable[[], str] | None = None
 
 
 #: Modules of service packages that bundle datasets (skipped when not installed).
-BUNDLED_PROVIDERS = ("brass_cloth_disambiguation.benchmark",)
+BUNDLED_PROVIDERS = ("brass_cloth_disambiguation.benchmark", "brass_recognition.scenes_bundled")
 
 
 def bundled_datasets() -> list[BundledDataset]:
@@ -124,21 +129,33 @@ def _digests(root: Path) -> dict[str, str]:
             for rel, path in dataset_tree(root).items()}
 
 
-def register_bundled_benchmarks(store: Any) -> list[str]:
-    """Push each bundled dataset whose files differ from its dataset's head (a DatasetStore
-    of the registry); the datasets that got a new version."""
+def register_bundled_benchmarks(store: Any, deferred: bool = False,
+                                on_ready: Callable[[str], None] | None = None) -> list[str]:
+    """Push each bundled dataset (the deferred ones, or the others) whose files differ from
+    its dataset's head (a DatasetStore of the registry), in order; the datasets that got a
+    new version. A dataset with a ``fingerprint`` is not even written when its head was
+    made from the same one (the version's message records it)."""
     pushed = []
     for bundled in bundled_datasets():
-        with tempfile.TemporaryDirectory(prefix="brass-bench-") as tmp:
-            root = Path(tmp)
-            bundled.write(root)
-            try:
-                head = store.resolve(DatasetRef.parse(bundled.dataset))
-                current = {p: e.blob for p, e in head.files.items()}
-            except NotFound:
-                current = {}
-            if current != _digests(root):
-                store.push_directory(root, bundled.dataset, "bundled dataset",
-                                     "brass", public=True)
-                pushed.append(bundled.dataset)
+        if bundled.deferred != deferred:
+            continue
+        message = "bundled dataset"
+        if bundled.fingerprint is not None:
+            message += f" (made from {bundled.fingerprint()})"
+        try:
+            head = store.resolve(DatasetRef.parse(bundled.dataset))
+            current = {p: e.blob for p, e in head.files.items()}
+        except NotFound:
+            head, current = None, {}
+        recorded = head is not None and head.message == message
+        if not (bundled.fingerprint is not None and recorded):
+            with tempfile.TemporaryDirectory(prefix="brass-bench-") as tmp:
+                root = Path(tmp)
+                bundled.write(root)
+                if current != _digests(root) or not recorded:
+                    store.push_directory(root, bundled.dataset, message, "brass",
+                                         public=True)
+                    pushed.append(bundled.dataset)
+        if on_ready is not None:
+            on_ready(bundled.dataset)
     return pushed

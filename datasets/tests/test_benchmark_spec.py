@@ -164,8 +164,9 @@ def test_bundled_benchmarks_register_once(tmp_path: Path) -> None:
     from brass_registry.datasets import open_dataset_store
 
     store = open_dataset_store(tmp_path / "datasets")
-    assert register_bundled_benchmarks(store) == [b.dataset for b in bundled_datasets()]
-    assert CROP_BENCH in [b.dataset for b in bundled_datasets()]
+    quick = [b.dataset for b in bundled_datasets() if not b.deferred]
+    assert register_bundled_benchmarks(store) == quick  # the deferred ones: test_deferred.py
+    assert CROP_BENCH in quick
     assert register_bundled_benchmarks(store) == []  # a second 'brass up' adds no version
     version = store.resolve(DatasetRef.parse(CROP_BENCH))
     assert version.version == 1 and len(case_ids(list(version.files), CROP_BENCH)) == 12

@@ -16,7 +16,7 @@ from typing import Any
 from brass import _keys
 from brass._exceptions import NotFound
 
-from .datasets import FilesystemDatasetStore
+from .datasets import FilesystemDatasetStore, unknown_dataset
 from .identity import Action, Identity, OwnerCheck, authorize
 
 # Claim an unowned namespace for ARGV[1]; answer the owners either way.
@@ -114,7 +114,7 @@ class DatasetAccess:
     async def unknown(self, identity: Identity, qualified_name: str) -> NotFound:
         """The 404 of a dataset that does not exist, as ``identity`` would see it."""
         names = await self.readable(identity, self.store.list_datasets())
-        return NotFound(f"dataset {qualified_name} does not exist; datasets: {names[:20]}")
+        return unknown_dataset(self.store.root, qualified_name, names)
 
     async def _visible(self, identity: Identity, qualified_name: str) -> bool:
         if self.store.head(qualified_name) is None:

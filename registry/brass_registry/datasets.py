@@ -222,8 +222,7 @@ class FilesystemDatasetStore:
         return list(range(1, (self.head(qualified_name) or 0) + 1))
 
     def _unknown(self, qualified_name: str) -> NotFound:
-        return NotFound(f"dataset {qualified_name} does not exist; datasets: "
-                        f"{self.list_datasets()[:20]}")
+        return unknown_dataset(self.root, qualified_name, self.list_datasets())
 
     def _load(self, qualified_name: str, version: int) -> DatasetVersion:
         key = (qualified_name, version)
@@ -447,6 +446,18 @@ class FilesystemDatasetStore:
             os.unlink(tmp)
         _write_atomic(folder / "HEAD", str(version))
         return True
+
+
+def unknown_dataset(root: Path | None, qualified_name: str, names: list[str]) -> NotFound:
+    """The 404 of a dataset not in the store at ``root``, listing ``names``; one that the
+    platform is still making in the background (``deferred.py``) is named as such."""
+    from .deferred import pending
+
+    if root is not None and qualified_name in pending(Path(root).parent):
+        return NotFound(f"dataset {qualified_name} is still being prepared by brass up in "
+                        "the background (minutes the first time; its progress is in "
+                        "logs/bundled.log of the platform's home): try again later")
+    return NotFound(f"dataset {qualified_name} does not exist; datasets: {names[:20]}")
 
 
 def open_dataset_store(root: Path) -> FilesystemDatasetStore:

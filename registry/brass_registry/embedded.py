@@ -36,6 +36,7 @@ from .catalog import ServiceCatalog
 from .controller import ReplicaController
 from .dataset_access import owners_key
 from .datasets import open_dataset_store
+from .deferred import DeferredPreparation
 from .docker_runtime import GATEWAY_SOCKET, DockerRuntime, DockerRuntimeConfig
 from .gateways import stop_gateways
 from .identity import Action, TokenStore
@@ -56,6 +57,8 @@ class EmbeddedOptions:
     visibility_timeout_s: float = 10.0
     allow_anonymous: bool = False
     gateways: int = 1  # gateway processes sharing the listening socket
+    # Make the bundled datasets that take minutes (deferred.py) in the background.
+    prepare_deferred: bool = True
 
 
 class EmbeddedPlatform:
@@ -67,6 +70,7 @@ class EmbeddedPlatform:
         self.autoscaler: Autoscaler | None = None
         self.docker: DockerRuntime | None = None
         self.gateways: list[subprocess.Popen[bytes]] = []
+        self.deferred = DeferredPreparation(home)
 
     def _start_redis(self) -> str:
         if self.options.redis_url:
@@ -158,11 +162,16 @@ class EmbeddedPlatform:
         sock.listen(2048)
         self.gateways = spawn_gateways(self.options.gateways - 1, sock, settings)
         try:
+            preparing = (self.deferred.start()
+                         if self.options.bundled and self.options.prepare_deferred else [])
             self.home.pid_file.write_text(str(os.getpid()))
             self.home.url_file.write_text(url + "\n")
             print(f"Brass is up at {url}  (API docs: {url}/docs)", flush=True)
             print(f"token: {self.home.token_file}   home: {root}   redis: "
                   f"{_without_password(redis_url)}", flush=True)
+            if preparing:
+                print(f"making {', '.join(preparing)} in the background (minutes the first "
+                      f"time; log: {self.deferred.log_path})", flush=True)
             server.run(sockets=[sock, *([uds] if uds is not None else [])])
         finally:
             self.shutdown()
@@ -211,6 +220,7 @@ class EmbeddedPlatform:
             self.controller.set_desired(manifest, self.options.replicas)
 
     def shutdown(self) -> None:
+        self.deferred.stop()
         stop_gateways(self.gateways)
         self.gateways = []
         if self.autoscaler is not None:

@@ -1,10 +1,17 @@
-"""The recognition benchmark datasets ``brass up`` registers (``brass_datasets.bundled``
-reads ``bundled_datasets()`` from this module): small Challenge-like and Willow-like splits
-whose library is the YCB-derived scans only (``scenes_objects.SHIPPABLE``, CC BY 4.0), the
-only scans whose renders may ship.
+"""The recognition benchmark ``brass up`` registers (``brass_datasets.bundled`` reads
+``bundled_datasets()`` from this module), made from the YCB scans that ship with
+``brass_datasets`` (``brass_datasets.data.SCANS``, CC BY 4.0):
 
-Scenes are rendered from the scans in ``shared/data/objects/`` the first time and kept in
-the Brass cache, so later ``brass up`` runs copy them; without the scans nothing is bundled.
+- ``brass/instance_recognition_ycb_models``: a model library (FORMAT.md) of the fifteen
+  scans, trained on turntable renders of them;
+- ``brass/instance_recognition_{challenge,willow}_bench``: small Challenge-like and
+  Willow-like splits of tabletop scenes of those objects (the Willow-like ones with
+  procedural imposters), whose spec maps ``candidate_objects`` to the library above.
+
+Training and rendering take minutes, so these are *deferred*: ``brass up`` makes them in a
+background process once the platform serves. Each has a fingerprint of its settings, the
+scans, and the code that makes it; a ``brass up`` whose datasets were made from the same
+fingerprint makes nothing.
 """
 
 from __future__ import annotations
@@ -12,61 +19,110 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import shutil
-import tempfile
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from brass._config import BrassHome
 from brass_datasets.benchmark import BenchmarkSpec
+from brass_datasets.data import SCANS, shipped_scans
 
 from .scenes_dataset import SplitConfig, benchmark_spec, write_split
-from .scenes_objects import OBJECTS_ROOT, SHIPPABLE
 
-BUNDLED_SCENES = 8
-BUNDLED_WIDTH = 320
+MODELS_DATASET = "brass/instance_recognition_ycb_models"
+SPLITS = ("challenge", "willow")
 ATTRIBUTION = ("Rendered from YCB Object and Model Set scans (B. Calli et al.), CC BY 4.0, "
                "via the pybullet-URDF-models repository (MIT).")
 
 
-def bundled_config(split: str) -> SplitConfig:
-    return SplitConfig(split=split, scenes=BUNDLED_SCENES, seed=0, width=BUNDLED_WIDTH,
-                       labels=SHIPPABLE, max_objects=6)
+@dataclass(frozen=True)
+class BundledSettings:
+    """How big the bundled benchmark is: small enough to prepare in a few minutes on a
+    laptop, large enough that every shipped object appears in several scenes."""
+
+    scenes: int = 12
+    width: int = 640
+    max_objects: int = 6
+    training_views: int = 36
+    resolution: int = 2
+    blending_examples: int = 200
+
+
+SETTINGS = BundledSettings()
+
+
+def bundled_config(split: str, settings: BundledSettings | None = None) -> SplitConfig:
+    settings = settings or SETTINGS
+    return SplitConfig(split=split, scenes=settings.scenes, seed=0, width=settings.width,
+                       labels=tuple(shipped_scans()), max_objects=settings.max_objects,
+                       objects_root=SCANS, models_dataset=MODELS_DATASET)
 
 
 def dataset_name(split: str) -> str:
     return f"brass/instance_recognition_{split}_bench"
 
 
-def _cache_key(config: SplitConfig) -> str:
-    settings = {k: str(v) for k, v in asdict(config).items()}
-    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+def _tree_digest(root: Path, pattern: str) -> str:
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob(pattern)):
+        if path.is_file():
+            digest.update(str(path.relative_to(root)).encode() + b"\0")
+            digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()
 
 
-def write_bundled(root: Path, split: str) -> None:
-    """The bundled ``split`` under ``root``, from the cache when it was rendered before."""
-    config = bundled_config(split)
-    cached = BrassHome.from_env().cache / "recognition_bench" / _cache_key(config)
-    if not (cached / "complete").is_file():
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=cached.parent) as tmp:
-            write_split(Path(tmp), config, progress=False)
-            (Path(tmp) / "ATTRIBUTION.txt").write_text(ATTRIBUTION + "\n")
-            (Path(tmp) / "complete").write_text("")
-            shutil.rmtree(cached, ignore_errors=True)
-            shutil.copytree(tmp, cached)
-    shutil.copytree(cached, root, dirs_exist_ok=True, ignore=shutil.ignore_patterns("complete"))
+@functools.lru_cache(maxsize=1)
+def _sources_digest() -> str:
+    """The scans, and the code that renders and trains (this package and the renderer)."""
+    import brass_datasets.render as render
+
+    code = Path(__file__).resolve().parent
+    return hashlib.sha256("".join([
+        _tree_digest(SCANS, "*"), _tree_digest(code, "*.py"),
+        hashlib.sha256(Path(render.__file__).read_bytes()).hexdigest()]).encode()).hexdigest()
+
+
+def fingerprint(kind: str, settings: BundledSettings | None = None) -> str:
+    """What the bundled ``kind`` (``models`` or a split) is made from, as a short digest."""
+    chosen = asdict(settings or SETTINGS)
+    chosen["labels"] = shipped_scans()
+    text = json.dumps({"kind": kind, "settings": chosen, "sources": _sources_digest(),
+                       "version": metadata.version("brass-recognition")}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def write_models(root: Path, settings: BundledSettings | None = None) -> None:
+    """The model library of the shipped scans, as ``root/objects``."""
+    from .scenes import render_training_views
+    from .training import train_library
+
+    settings = settings or SETTINGS
+    views = {label: render_training_views(SCANS / label, settings.training_views)
+             for label in shipped_scans()}
+    train_library(views, root / "objects", resolution=settings.resolution,
+                  blending_examples=settings.blending_examples)
+    (root / "ATTRIBUTION.txt").write_text(ATTRIBUTION + "\n")
+
+
+def write_bundled(root: Path, split: str, settings: BundledSettings | None = None) -> None:
+    """The bundled ``split`` under ``root``."""
+    write_split(root, bundled_config(split, settings), progress=False)
+    (root / "ATTRIBUTION.txt").write_text(ATTRIBUTION + "\n")
 
 
 def bundled_datasets() -> list[Any]:
+    """The library first, so that a split's mapping resolves once the split is there."""
     from brass_datasets.bundled import BundledDataset
 
-    if not all((OBJECTS_ROOT / label).is_dir() for label in SHIPPABLE):
+    if not shipped_scans():
         return []
-    return [BundledDataset(dataset_name(split), functools.partial(write_bundled, split=split),
-                           functools.partial(_spec, split))
-            for split in ("challenge", "willow")]
+    found = [BundledDataset(MODELS_DATASET, write_models, deferred=True,
+                            fingerprint=functools.partial(fingerprint, "models"))]
+    found += [BundledDataset(dataset_name(split), functools.partial(write_bundled, split=split),
+                             functools.partial(_spec, split), deferred=True,
+                             fingerprint=functools.partial(fingerprint, split))
+              for split in SPLITS]
+    return found
 
 
 def _spec(split: str) -> BenchmarkSpec:

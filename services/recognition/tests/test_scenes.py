@@ -4,6 +4,7 @@ dataset on disk, its CLI and its metrics. Small images and cheap meshes only."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -205,30 +206,41 @@ def test_metrics_count_hits_false_alarms_misses_and_pose() -> None:
     assert score_outputs({"labels": [], "poses": []}, truth).false_negatives == 2
 
 
-def test_bundled_splits_are_rendered_once_then_copied(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_bundled_benchmark_datasets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from brass_recognition import scenes_bundled
+    from brass_recognition.model import ModelLibrary
 
-    monkeypatch.setenv("BRASS_HOME", str(tmp_path / "home"))
-    monkeypatch.setattr(scenes_bundled, "BUNDLED_SCENES", 1)
-    monkeypatch.setattr(scenes_bundled, "BUNDLED_WIDTH", 160)
-    monkeypatch.setattr(scenes_bundled, "SHIPPABLE", ("book_holder_2",))
+    small = scenes_bundled.BundledSettings(scenes=1, width=160, training_views=4,
+                                           resolution=4, blending_examples=0)
+    monkeypatch.setattr(scenes_bundled, "SETTINGS", small)
+    monkeypatch.setattr(scenes_bundled, "shipped_scans", lambda: ["plastic_apple"])
     bundled = scenes_bundled.bundled_datasets()
-    assert [b.dataset for b in bundled] == ["brass/instance_recognition_challenge_bench",
+    assert [b.dataset for b in bundled] == [scenes_bundled.MODELS_DATASET,
+                                            "brass/instance_recognition_challenge_bench",
                                             "brass/instance_recognition_willow_bench"]
-    assert [b.spec().task for b in bundled] == ["instance_recognition_challenge",
-                                                "instance_recognition_willow"]
-    bundled[0].write(tmp_path / "first")
-    assert (tmp_path / "first/cases/challenge_0000/truth.json").is_file()
-    assert (tmp_path / "first/ATTRIBUTION.txt").is_file()
+    assert all(b.deferred for b in bundled) and bundled[0].spec is None
+    specs = [b.spec() for b in bundled[1:]]
+    assert [s.task for s in specs] == ["instance_recognition_challenge",
+                                       "instance_recognition_willow"]
+    assert all(s.data_mapping == {"candidate_objects": scenes_bundled.MODELS_DATASET}
+               for s in specs)
+    # Made once: the fingerprint is stable, and changes with what the data is made from.
+    prints = [b.fingerprint() for b in bundled]
+    assert len(set(prints)) == 3 and prints == [b.fingerprint() for b in bundled]
+    monkeypatch.setattr(scenes_bundled, "SETTINGS", replace(small, scenes=2))
+    assert [b.fingerprint() for b in bundled][1:] != prints[1:]
+    monkeypatch.setattr(scenes_bundled, "SETTINGS", small)
+    monkeypatch.setattr(scenes_bundled, "shipped_scans", lambda: ["plastic_apple", "fork"])
+    assert bundled[0].fingerprint() != prints[0]
+    monkeypatch.setattr(scenes_bundled, "shipped_scans", lambda: ["plastic_apple"])
 
-    def no_rendering(*args: object, **kwargs: object) -> int:
-        raise AssertionError("rendered again instead of copying the cache")
-
-    monkeypatch.setattr(scenes_bundled, "write_split", no_rendering)
-    bundled[0].write(tmp_path / "again")
-    first = (tmp_path / "first/cases/challenge_0000/inputs.msgpack").read_bytes()
-    assert (tmp_path / "again/cases/challenge_0000/inputs.msgpack").read_bytes() == first
+    bundled[0].write(tmp_path / "models")
+    assert ModelLibrary.load(tmp_path / "models/objects").labels == ["plastic_apple"]
+    bundled[1].write(tmp_path / "challenge")
+    truth = json.loads((tmp_path / "challenge/cases/challenge_0000/truth.json").read_text())
+    assert truth["labels"] == ["plastic_apple"]
+    assert (tmp_path / "challenge/ATTRIBUTION.txt").is_file()
+    assert (tmp_path / "models/ATTRIBUTION.txt").is_file()
 
 
 def test_pooled_statistics_sum_counts_over_cases() -> None:
