@@ -29,7 +29,7 @@ from brass._codec import Encoding, encode
 from brass._exceptions import BrassError, InternalError, NotFound
 from brass._references import ServiceRef
 from brass_registry.catalog import CachedCatalog
-from brass_registry.datasets import FilesystemDatasetStore
+from brass_registry.datasets import open_dataset_store
 from brass_registry.identity import Action, TokenStore, authorize
 
 from . import calls, jobs
@@ -87,7 +87,7 @@ async def _start(settings: GatewaySettings) -> GatewayState:
     state = GatewayState(settings=settings, redis=redis, catalog=catalog, broker=broker,
                          payloads=make_payload_store(settings, sync_redis),
                          tokens=TokenStore(redis),
-                         datasets=FilesystemDatasetStore(settings.home / "datasets"),
+                         datasets=open_dataset_store(settings.home / "datasets"),
                          metrics=GatewayMetrics(lambda: _queue_depths(broker)))
     return state
 
