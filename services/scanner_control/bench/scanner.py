@@ -6,8 +6,9 @@
   equalisation  plane equalisation time for 120 poses (source: < 0.1 s)
   model         model generation from every view with the stage breakdown, and the mesh
                 vs the true one (Chamfer, F@2mm, F@5mm) with the calibration estimated
-                above, against two baselines from the same run: raw solvePnP poses without
-                plane equalisation, and the true calibration
+                above, against three baselines from the same run: raw solvePnP poses without
+                plane equalisation, the true calibration, and the true calibration with the
+                unseen underside left to Poisson alone (no contact face on the turntable)
 
   .venv/bin/python services/scanner_control/bench/scanner.py --stops 120 --objects plastic_apple
 """
@@ -159,14 +160,17 @@ def model_bench(name: str, settings: SimSettings, calibration, folder: Path,
           f"interfering depth frames: {sim.world.interference_frames}")
     truth_points = sample_surface(mesh.transformed(on_table(mesh)), mesh.triangles, 100_000)
     rows = []
-    for label, cal, equalize in (("estimated calibration, plane equalised", calibration, True),
-                                 ("estimated calibration, raw solvePnP poses", calibration,
-                                  False),
-                                 ("true calibration, plane equalised",
-                                  truth_calibration(sim.truth), True)):
+    truth = truth_calibration(sim.truth)
+    for label, cal, equalize, closed in (
+            ("estimated calibration, plane equalised", calibration, True, True),
+            ("estimated calibration, raw solvePnP poses", calibration, False, True),
+            ("true calibration, plane equalised", truth, True, True),
+            ("true calibration, plane equalised, underside left open", truth, True, False)):
         writer.calibration(cal)
         b = bar(f"model {name} ({label})", quiet)
         params = ModelParams(equalize=equalize, masks=equalize and cal is calibration)
+        if not closed:
+            params.underside = None
         result = build_model(ObjectReader(LocalFolder(folder)),
                              writer if params.masks else None, params, progress_to(b))
         b.close()

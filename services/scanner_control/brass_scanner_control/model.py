@@ -7,7 +7,9 @@
    frame (board pose by ``solvePnP``, refined by plane equalisation),
 4. segment the object (``segmentation``), write the per-view clouds,
 5. merge all stops, estimate normals facing the cameras they were seen from,
-6. Poisson reconstruction (Open3D), trimmed where the point density is low,
+6. Poisson reconstruction (Open3D) of those points and the object's contact face on the
+   turntable (``underside``: no camera sees the underside), trimmed where the point density
+   is low above the lowest observed point, and kept above the turntable plane,
 7. a segmentation mask per view by ray casting the mesh from each calibrated camera.
 Each stage's time is reported.
 """
@@ -38,6 +40,7 @@ from .layout import (
 )
 from .segmentation import SegmentationParams, above_view_table, segment
 from .table_poses import TURNTABLE_BOARD, TablePoses, detect_table_poses
+from .underside import UndersideParams, underside
 
 Progress = Callable[[float, str], None]
 MASK_TRIANGLES = 10_000
@@ -50,6 +53,8 @@ class ModelParams:
     voxel_m: float = 0.001
     poisson_depth: int = 8
     density_quantile: float = 0.03
+    # None leaves the underside to Poisson alone (open, as trimming leaves it).
+    underside: UndersideParams | None = field(default_factory=UndersideParams)
     equalize: bool = True
     masks: bool = True
 
@@ -195,14 +200,8 @@ def build_model(reader: ObjectReader, writer: ObjectWriter | None,
         cloud.normals = o3d.utility.Vector3dVector(normals)
     report(0.75, "Poisson reconstruction")
     with stages.stage("Poisson reconstruction"):
-        mesh, density_vector = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-            cloud, depth=params.poisson_depth)
-        density = np.asarray(density_vector)
-        mesh.remove_vertices_by_mask(density < np.quantile(density, params.density_quantile))
-        lo, hi = np.asarray(points).min(axis=0), np.asarray(points).max(axis=0)
-        margin = 0.01 * (hi - lo)
-        mesh = mesh.crop(o3d.geometry.AxisAlignedBoundingBox(lo - margin, hi + margin))
-    vertices, triangles = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+        vertices, triangles = poisson_mesh(np.asarray(cloud.points),
+                                           np.asarray(cloud.normals), points, params)
     merged_points = np.asarray(cloud.points)
     merged_colors = np.round(np.asarray(cloud.colors) * 255).astype(np.uint8)
     if writer is not None:
@@ -218,6 +217,42 @@ def build_model(reader: ObjectReader, writer: ObjectWriter | None,
     report(1.0, "model done")
     return ModelResult(vertices, triangles, merged_points, merged_colors, stages.seconds,
                        views, table)
+
+
+def poisson_mesh(samples: np.ndarray, normals: np.ndarray, points: np.ndarray,
+                 params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
+    """Poisson mesh (vertices, triangles) of the oriented ``samples`` (table frame), closed
+    underneath on the turntable, cropped to the bounds of the object's ``points``."""
+    observed_from = -np.inf
+    if params.underside is not None:
+        contact = underside(samples, normals, params.voxel_m, params.underside)
+        observed_from = contact.observed_from_m
+        face = contact.contact_points
+        samples = np.concatenate([samples, face])
+        normals = np.concatenate([normals, np.tile([0.0, 0.0, -1.0], (len(face), 1))])
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(samples))
+    cloud.normals = o3d.utility.Vector3dVector(normals)
+    mesh, density_vector = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        cloud, depth=params.poisson_depth)
+    density = np.asarray(density_vector)
+    # Low density marks surface Poisson invented far from the points. Below the lowest
+    # observed point every vertex is invented, from the contact face: trimming there would
+    # reopen the underside, so only the observed part is trimmed.
+    observed = np.asarray(mesh.vertices)[:, 2] >= observed_from
+    if observed.any():
+        cut = np.quantile(density[observed], params.density_quantile)
+        mesh.remove_vertices_by_mask(observed & (density < cut))
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    margin = 0.01 * (hi - lo)
+    floor = lo - margin
+    if params.underside is not None:
+        floor[2] = lo[2] - (hi[2] - lo[2])   # the clamp below bounds it, not the crop
+    mesh = mesh.crop(o3d.geometry.AxisAlignedBoundingBox(floor, hi + margin))
+    vertices = np.asarray(mesh.vertices).copy()
+    if params.underside is not None:
+        # Poisson's contact face wavers about the plane; the object rests on it.
+        vertices[:, 2] = np.maximum(vertices[:, 2], 0.0)
+    return vertices, np.asarray(mesh.triangles)
 
 
 def _mask_cameras(cal: RigCalibration) -> list[str]:

@@ -1,6 +1,7 @@
 """Model generation (Section 4.3) from a small simulated scan, with a perfect calibration
 written from the simulator's truth: turntable poses, clouds, Poisson mesh and masks in the
-layout, the mesh close to the true one; and the errors for missing or bad views."""
+layout, the mesh close to the true one, its unseen bottom closed on the turntable; and the
+errors for missing or bad views."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from brass_scanner_control.sim.geometry import truth_calibration
 from brass_scanner_control.sim.rig import on_table
 from brass_scanner_control.store import LocalFolder
 from scanner_fixtures import scans_or_skip, small_settings
+from scipy.spatial import cKDTree
 
 from brass_datasets.render import TexturedMesh
 
@@ -55,8 +57,8 @@ def test_the_model_matches_the_true_mesh_and_the_layout_is_complete(scanned):
     vertices = result.vertices @ T[:3, :3].T + T[:3, 3]
     truth = sample_surface(mesh.transformed(on_table(mesh)), mesh.triangles, 20000)
     score = surface_score(sample_surface(vertices, result.triangles, 20000), truth)
-    assert score.chamfer_m < 0.003
-    assert score.fscore[0.005] > 0.85
+    assert score.chamfer_m < 0.002
+    assert score.fscore[0.005] > 0.95
     for name in ("poses/turntable.h5", "clouds/merged_cloud.ply", "meshes/poisson.ply",
                  "clouds/NP3_60.pcd", "poses/NP5_300_pose.h5", "masks/N3_120_mask.pbm",
                  "masks/NP5_0_mask.pbm"):
@@ -65,6 +67,29 @@ def test_the_model_matches_the_true_mesh_and_the_layout_is_complete(scanned):
     assert mask.shape == (512, 640) and 0.001 < mask.mean() < 0.2
     _, normal = reader.turntable()
     assert normal @ np.linalg.inv(reader.table_pose(0).H_table_from_ref)[:3, 2] > 0.999
+
+
+def unseen_bottom_found(vertices: np.ndarray, triangles: np.ndarray, mesh) -> float:
+    """Fraction of the true surface in the lowest centimetre (which faces the turntable,
+    away from every camera) within 5 mm of the model."""
+    truth = sample_surface(mesh.transformed(on_table(mesh)), mesh.triangles, 20000)
+    bottom = truth[truth[:, 2] < 0.01]
+    model = sample_surface(vertices, triangles, 20000)
+    return float((cKDTree(model).query(bottom)[0] < 0.005).mean())
+
+
+@pytest.mark.slow
+def test_the_unseen_bottom_is_closed_on_the_turntable(scanned):
+    folder, sim, mesh = scanned
+    found = {}
+    for closed in (True, False):
+        params = ModelParams(masks=False) if closed else ModelParams(masks=False, underside=None)
+        result = build_model(ObjectReader(LocalFolder(folder)), None, params)
+        T = mine_to_sim(sim, result.table.poses[0])
+        vertices = result.vertices @ T[:3, :3].T + T[:3, 3]
+        found[closed] = unseen_bottom_found(vertices, result.triangles, mesh)
+    assert found[True] > 0.85
+    assert found[False] < 0.5   # Poisson alone, trimmed, stops where the cameras stop
 
 
 @pytest.mark.slow
