@@ -51,12 +51,19 @@ class TrainingConfig:
 class DetectionConfig:
     """Per-scene detection (Section 2.2.4)."""
 
-    query_stride_px: int = 5  # pixels at 640 wide, like every pixel size here
+    # pixels at 640 wide, like every pixel size here; at 5 px a marker or a lemon got 10-30
+    # SIFT queries, too few for its RANSAC score to clear a wrong object's
+    query_stride_px: int = 3
     color_stride_px: int = 6
     plane_distance_m: float = 0.008
     plane_iterations: int = 200
     gravity_max_angle_deg: float = 25.0
-    min_height_m: float = 0.008       # points this close to the table are the table
+    # points closer to the table than min_height_m + height_noise_per_m2 * depth^2 are the
+    # table; measured on the benchmark's Kinect-like depth the table's height noise is about
+    # 2 mm at 1 m, and the old 8 mm + 6 mm/m^2 cut every marker and pair of scissors lying
+    # flat (1.5 cm tall) to below a cluster's worth of points
+    min_height_m: float = 0.004
+    height_noise_per_m2: float = 0.002
     max_height_m: float = 0.5
     cluster_gap_m: float = 0.012      # neighbouring pixels further apart start a new cluster
     min_cluster_points: int = 150
@@ -79,6 +86,7 @@ class DetectionConfig:
     undersegmentation: bool = True
     scene_consistency: bool = True
     consistency_min_fraction: float = 0.5
+    one_per_instance: bool = True     # each library model is one physical object
     keypoint_queries: bool = False    # sparse SIFT keypoints instead of the dense grid
     keypoint_models: bool = False     # match against the sparse keypoint models
     seed: int = 0

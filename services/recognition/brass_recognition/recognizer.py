@@ -188,19 +188,34 @@ class Recognizer:
         return self._rules(e)
 
     def _rules(self, e: ClusterEvidence) -> tuple[int, float] | None:
+        """Section 2.2.4.2: the colour ratio check drops the hypotheses whose colour the
+        pose contradicts; of the rest the best by s^NN must pass the ratio test against the
+        runner-up and rank first in at least half of the model scores."""
         cfg = self.config
-        order = np.argsort(-e.raw[:, 0], kind="stable")
-        best = int(order[0])
-        second = e.raw[order[1], 0] if len(order) > 1 else 0.0
-        if second > 0 and e.raw[best, 0] / second < cfg.ratio_nn:
+        left = np.flatnonzero(self._colour_passes(e))
+        if len(left) == 0:
             return None
-        if e.query_counts[1] > 0 and e.raw[best, 2] / e.query_counts[1] <= cfg.ratio_color:
+        raw = e.raw[left]
+        order = np.argsort(-raw[:, 0], kind="stable")
+        best = int(order[0])
+        if raw[best, 0] < cfg.min_inliers:
+            return None
+        second = raw[order[1], 0] if len(order) > 1 else 0.0
+        if second > 0 and raw[best, 0] / second < cfg.ratio_nn:
             return None
         columns = [0, 1, 2] + ([3] if cfg.use_shape else [])
-        firsts = sum(e.raw[best, j] >= e.raw[:, j].max() for j in columns)
+        firsts = sum(raw[best, j] >= raw[:, j].max() for j in columns)
         if firsts * 2 < len(columns):
             return None
-        return best, float(e.raw[best, 0])
+        return int(left[best]), float(raw[best, 0])
+
+    def _colour_passes(self, e: ClusterEvidence) -> np.ndarray:
+        """Which hypotheses pass the colour ratio check s^color / |F^color| > r_color.
+        Applied to each hypothesis before ranking: a wrong object that collects more
+        RANSAC inliers (a blue cup on a green cup's SIFT) must not veto the right one."""
+        if e.query_counts[1] <= 0:
+            return np.ones(len(e.objects), bool)
+        return np.asarray(e.raw[:, 2] / e.query_counts[1] > self.config.ratio_color)
 
     # -- the scene -----------------------------------------------------------------------
 
@@ -261,17 +276,24 @@ class Recognizer:
         return cluster_pixels(scene.xyz, left, self.config, min_points)
 
     def _consistent(self, scene: SceneArrays, accepted: list[_Hypothesis]) -> list[_Hypothesis]:
+        """Hypotheses the observed depth supports, best verified first; a second one of the
+        same object is dropped when it overlaps the first or, with ``one_per_instance``,
+        anywhere: a library model is one physical object (a lookalike imposter, the blue
+        marker taken for the black one, is the usual second)."""
         kept: list[_Hypothesis] = []
         for h in sorted(accepted, key=lambda h: -h.verification):
             if self._supported(scene, h) < self.config.consistency_min_fraction:
                 continue
-            model = self.library.objects[h.obj]
-            centre = h.pose[:3, 3]
-            if any(k.obj == h.obj and np.linalg.norm(k.pose[:3, 3] - centre)
-                   < 0.5 * model.diameter for k in kept):
+            if any(k.obj == h.obj and self._same_place(k, h) for k in kept):
                 continue
             kept.append(h)
         return kept
+
+    def _same_place(self, kept: _Hypothesis, h: _Hypothesis) -> bool:
+        if self.config.one_per_instance:
+            return True
+        gap = np.linalg.norm(kept.pose[:3, 3] - h.pose[:3, 3])
+        return bool(gap < 0.5 * self.library.objects[h.obj].diameter)
 
     def _supported(self, scene: SceneArrays, h: _Hypothesis) -> float:
         """Of the model points the pose puts in view, the fraction the observed depth

@@ -19,9 +19,13 @@ from .geometry import Plane, fit_plane
 # trusted only loosely.
 DEFAULT_GRAVITY = np.array([0.0, 1.0, 0.0])
 DEFAULT_GRAVITY_ANGLE_DEG = 60.0
-# Kinect-like sensors: axial noise and disparity quantisation grow with depth squared.
+# Kinect-like sensors: axial noise and disparity quantisation grow with depth squared. The
+# table's own extent is taken generously; what counts as above it is DetectionConfig's.
 NOISE_PER_M2 = 0.006
 TABLE_CELL_M = 0.01
+# A horizontal plane with less support than this share of the largest one is the top of an
+# object (a box standing on the table), not a table to look for objects on.
+TABLE_MIN_SHARE = 0.2
 
 
 @dataclass(frozen=True)
@@ -55,9 +59,12 @@ def find_table(xyz: np.ndarray, gravity: np.ndarray | None, config: DetectionCon
             "input 'point_cloud': no table plane found (expected a supporting plane "
             f"perpendicular to gravity within {max_angle:g} degrees covering at least 5% of "
             "the valid points)")
-    # highest along "up": the plane whose points lie furthest against gravity
-    heights = [-(p.offset) for p in accepted]
-    return Table(accepted[int(np.argmax(heights))])
+    # highest along "up" (the plane whose points lie furthest against gravity) of the
+    # planes large enough to be a table
+    largest = max(p.inliers for p in accepted)
+    tables = [p for p in accepted if p.inliers >= TABLE_MIN_SHARE * largest]
+    heights = [-(p.offset) for p in tables]
+    return Table(tables[int(np.argmax(heights))])
 
 
 def object_pixels(xyz: np.ndarray, table: Table, config: DetectionConfig) -> np.ndarray:
@@ -65,9 +72,10 @@ def object_pixels(xyz: np.ndarray, table: Table, config: DetectionConfig) -> np.
     grows with the square of depth) and inside the convex hull of the table's points."""
     with np.errstate(invalid="ignore"):
         height = xyz @ table.plane.normal + table.plane.offset
-        noise = NOISE_PER_M2 * xyz[..., 2] ** 2
-        above = (height > config.min_height_m + noise) & (height < config.max_height_m)
-        on_plane = np.abs(height) < config.plane_distance_m + noise
+        depth2 = xyz[..., 2] ** 2
+        above = ((height > config.min_height_m + config.height_noise_per_m2 * depth2)
+                 & (height < config.max_height_m))
+        on_plane = np.abs(height) < config.plane_distance_m + NOISE_PER_M2 * depth2
     return above & _over_table(xyz, table, _largest_region(on_plane), above)
 
 
