@@ -267,12 +267,18 @@ def _assemble(scene: Scene, settings: SimSettings, truth: RigTruth) -> Simulated
 
 def calibration_board_poses(settings: SimSettings, placements: int) -> list[np.ndarray]:
     """Table-frame poses of the calibration board's plane, drawn from the seed: held near
-    the turntable centre, its normal toward a random point of the camera arc (elevation
-    20-70 degrees, azimuth +-35 degrees), rotated in its plane at random."""
+    the turntable centre, its normal toward a random elevation of 20-110 degrees (past the
+    overhead camera NP5 at 90) and azimuth +-35 degrees, rotated in its plane at random.
+
+    The elevations go past 90 degrees so that NP5, the reference camera, sees the board
+    tilted both ways along the arc. With normals only toward 20-70 degrees every board NP5
+    saw leant the same way, and NP5's principal point along the arc traded against that
+    tilt (Zhang on NP5's detected corners alone: 24 px off), which the joint solve turned
+    into a rotation of the whole rig about NP5 (camera centres up to 3.5 mm off)."""
     rng = np.random.default_rng(settings.seed + 1000)
     poses = []
     for _ in range(placements):
-        elevation = rng.uniform(20, 70)
+        elevation = rng.uniform(20, 110)
         azimuth = rng.uniform(-35, 35)
         # The plane faces +z; turn +z toward the arc, which lies along -x.
         face = Rotation.from_euler("zy", [azimuth, -(90 - elevation)], degrees=True)
