@@ -33,6 +33,7 @@ from brass._references import LATEST, DatasetRef
 from brass._resources import Change, ChangeKind, clean_path, dataset_tree
 
 from .blobs import CHUNK, BlobStore, FilesystemBlobStore, blob_store_from_env, corrupt, missing
+from .deferred import pending
 
 MAX_COMMIT_ATTEMPTS = 200
 CACHED_FILE_ENTRIES = 500_000  # versions are immutable: parsed manifests are kept this long
@@ -451,8 +452,6 @@ class FilesystemDatasetStore:
 def unknown_dataset(root: Path | None, qualified_name: str, names: list[str]) -> NotFound:
     """The 404 of a dataset not in the store at ``root``, listing ``names``; one that the
     platform is still making in the background (``deferred.py``) is named as such."""
-    from .deferred import pending
-
     if root is not None and qualified_name in pending(Path(root).parent):
         return NotFound(f"dataset {qualified_name} is still being prepared by brass up in "
                         "the background (minutes the first time; its progress is in "

@@ -51,13 +51,20 @@ def _write_pending(home: Path, names: Sequence[str]) -> None:
     os.replace(tmp, path)
 
 
+def deferred_names() -> list[str]:
+    """The deferred bundled datasets of the installed packages, in the order they are made."""
+    from brass_datasets.bundled import bundled_datasets
+
+    return [b.dataset for b in bundled_datasets() if b.deferred]
+
+
 def prepare(home: Path) -> list[str]:
     """Make and register every deferred bundled dataset; the ones that got a new version."""
-    from brass_datasets.bundled import bundled_datasets, register_bundled_benchmarks
+    from brass_datasets.bundled import register_bundled_benchmarks
 
     from .datasets import open_dataset_store
 
-    left = [b.dataset for b in bundled_datasets() if b.deferred]
+    left = deferred_names()
     _write_pending(home, left)
     started = time.monotonic()
 
@@ -91,9 +98,7 @@ class DeferredPreparation:
 
     def start(self) -> list[str]:
         """Start making the deferred datasets; which they are."""
-        from brass_datasets.bundled import bundled_datasets
-
-        names = [b.dataset for b in bundled_datasets() if b.deferred]
+        names = deferred_names()
         if not names:
             return []
         _write_pending(self.home.root, names)  # before the gateway can be asked for them
