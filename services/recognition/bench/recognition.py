@@ -1,5 +1,5 @@
 """Benchmark: instance recognition on synthetic tabletop scenes rendered from real textured
-scans, the source's Tables 2.3-2.5 and Figure 2.7 for our data, with the FPFH + RANSAC +
+scans, the source's Tables 2.3-2.9 and Figure 2.7 for our data, with the FPFH + RANSAC +
 ICP baseline measured in the same run on the same scenes.
 
 1. Training views: every library object on a turntable, one elevation, 360° (Willow-like).
@@ -7,11 +7,17 @@ ICP baseline measured in the same run on the same scenes.
    ``truth.json``) and read back from disk: ``single`` (one library object per scene, Table
    2.3), ``challenge`` (1-8 library objects, Table 2.4) and ``willow`` (with imposters,
    Table 2.5).
-3. The baseline (``brass_recognition.baseline_fpfh``) and, when the package provides it,
-   the recognizer (``train_library`` + ``Recognizer``) with its blending variants, on every
-   scene; a scene that raises counts all its objects as missed.
-4. Tables with the source's numbers beside ours, ADD-S recall at 10% of the diameter, time
-   per scene, and translation / rotation error histograms as PNG.
+3. The baseline (``brass_recognition.baseline_fpfh``) and the recognizer (``train_library``
+   + ``Recognizer``, training timed per step) with its blending variants on every scene,
+   and on the Challenge- and Willow-like splits the sparse/dense ablations (Tables 2.6,
+   2.7); a scene that raises counts all its objects as missed.
+4. Every method at its fixed acceptance threshold and, as Section 2.3.2 does, with the
+   threshold chosen leave-one-scene-out: each scene is scored at the threshold of the
+   method's grid (``recognition_methods``) with the best F-score on the split's other
+   scenes.
+5. Tables with the source's numbers beside ours, ADD-S recall at 10% of the diameter, time
+   per scene, seconds per training and detection stage (Tables 2.8, 2.9), and translation /
+   rotation error histograms as PNG.
 
 Issue 5's check: if the baseline reaches an F-score of 0.99 on a split, that split is too
 easy and the bench says so.
@@ -26,141 +32,101 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from brass_recognition.baseline_fpfh import BaselineConfig, FpfhBaseline
+from brass_recognition import DetectionConfig, Timings, train_library
 from brass_recognition.scenes import TrainingView, render_training_views
 from brass_recognition.scenes_dataset import SplitConfig, read_cases, write_split
 from brass_recognition.scenes_objects import OBJECTS_ROOT, library_labels
 from tqdm import tqdm
 
-from brass import PointCloud
-from brass_datasets.recognition_metrics import (
-    RecognitionSummary,
-    SceneScore,
-    failed_scene,
-    score_scene,
-    summarize,
-)
 from brass_datasets.render import Intrinsics
 
 sys.path.insert(0, str(Path(__file__).parent))
-from source_tables import SOURCE_TABLES
+from recognition_methods import BaselineMethod, RecognizerMethod
+from recognition_report import (
+    detection_time_table,
+    keypoint_blending_table,
+    results_table,
+    sparse_dense_table,
+    training_time_table,
+)
+from recognition_runs import Method, MethodRun, run_method
 
-Detector = Callable[[PointCloud], list[tuple[str, np.ndarray]]]
 TOO_EASY = 0.99
+BASELINE = "FPFH+RANSAC+ICP baseline"
+
+# Tables 2.3-2.5, on every split
+MAIN_VARIANTS = {
+    "recognizer [no blending]": DetectionConfig(blending=False),
+    "recognizer [blending]": DetectionConfig(blending=True, metafeatures=False),
+    "recognizer [blending+mf]": DetectionConfig(blending=True, metafeatures=True),
+}
+# Table 2.6, on the Challenge- and Willow-like splits: (model, query) -> configuration
+SPARSE_DENSE = {(model, query): DetectionConfig(blending=False, verification=False,
+                                                keypoint_models=model == "sparse",
+                                                keypoint_queries=query == "sparse")
+                for model in ("sparse", "dense") for query in ("sparse", "dense")}
+# Table 2.7: keypoint queries against the dense models, blended; its no-blending row is
+# Table 2.6's dense-model, sparse-query run
+KEYPOINT_BLENDING = {
+    "blending": DetectionConfig(blending=True, metafeatures=False, keypoint_queries=True),
+    "blending+mf": DetectionConfig(blending=True, metafeatures=True, keypoint_queries=True),
+}
+
+
+def sparse_dense_name(model: str, query: str) -> str:
+    return f"recognizer [{model} models, {query} queries]"
+
+
+def keypoint_name(variant: str) -> str:
+    return f"recognizer [keypoint queries, {variant}]"
 
 
 @dataclass
-class MethodRun:
-    method: str
-    split: str
-    scores: list[SceneScore] = field(default_factory=list)
-    seconds: list[float] = field(default_factory=list)
-    errors: list[str] = field(default_factory=list)
+class RecognizerSetup:
+    """The trained recognizer's methods and how long training took, step by step."""
 
-    @property
-    def summary(self) -> RecognitionSummary:
-        return summarize(self.scores)
+    main: dict[str, Method]
+    ablations: dict[str, Method]
+    per_object: dict[str, Timings] = field(default_factory=dict)
+    total_s: float = 0.0
 
 
-def run_method(name: str, detect: Detector, split: str, cases: list[Any],
-               progress: bool) -> MethodRun:
-    run = MethodRun(name, split)
-    for case in tqdm(cases, desc=f"{name} on {split}", unit="scene", disable=not progress,
-                     file=sys.stderr):
-        start = time.perf_counter()
-        try:
-            found = detect(case.cloud)
-        except Exception as exc:  # a failed scene is scored, never dropped
-            run.scores.append(failed_scene(case.truth))
-            run.errors.append(f"{case.case}: {type(exc).__name__}: {exc}")
-            run.seconds.append(time.perf_counter() - start)
-            continue
-        run.seconds.append(time.perf_counter() - start)
-        run.scores.append(score_scene([label for label, _ in found],
-                                      [pose for _, pose in found], case.truth))
-    return run
-
-
-# -- the methods
-def baseline_detector(views: dict[str, list[TrainingView]], single: bool) -> Detector:
-    config = BaselineConfig(accept_fitness=0.0) if single else BaselineConfig()
-    baseline = FpfhBaseline.from_training_views(views, config)
-
-    def detect(cloud: PointCloud) -> list[tuple[str, np.ndarray]]:
-        found = baseline.detect(cloud)
-        if single:   # Table 2.3: no verification, the best-scoring object is the answer
-            found = found[:1]
-        return [(d.label, d.pose) for d in found]
-    return detect
-
-
-def recognizer_variants(views: dict[str, list[TrainingView]], args: argparse.Namespace,
-                        notes: list[str]) -> dict[str, Detector]:
-    """R's recognizer, trained here, in the variants of Tables 2.4-2.5; {} if absent."""
-    try:
-        from brass_recognition import Recognizer, train_library
-    except ImportError as exc:
-        notes.append(f"recognizer not run: brass_recognition has no Recognizer / "
-                     f"train_library yet ({exc})")
-        return {}
+def recognizer_setup(views: dict[str, list[TrainingView]], args: argparse.Namespace,
+                     notes: list[str]) -> RecognizerSetup | None:
+    """The recognizer trained here, in the variants of Tables 2.3-2.7; None if training
+    fails (the baseline's numbers still stand)."""
+    per_object: dict[str, Timings] = {}
     start = time.perf_counter()
     try:
         library = train_library(views, args.out / "models", resolution=args.resolution,
-                                blending_examples=args.blending_examples)
-    except Exception as exc:  # the baseline's numbers still stand without it
+                                blending_examples=args.blending_examples, timings=per_object)
+    except Exception as exc:
         notes.append(f"recognizer not run: training failed: {type(exc).__name__}: {exc}")
-        return {}
-    notes.append(f"recognizer trained on {len(views)} objects in "
-                 f"{time.perf_counter() - start:.0f} s "
-                 f"({(time.perf_counter() - start) / len(views):.1f} s per object)")
-    variants: dict[str, Any] = {"recognizer": None}
-    try:
-        from brass_recognition import DetectionConfig
-        variants = {"recognizer [no blending]": DetectionConfig(blending=False),
-                    "recognizer [blending]": DetectionConfig(blending=True, metafeatures=False),
-                    "recognizer [blending+mf]": DetectionConfig(blending=True,
-                                                                metafeatures=True)}
-    except (ImportError, TypeError):
-        pass
-    detectors: dict[str, Detector] = {}
-    for name, config in variants.items():
-        try:
-            recognizer = Recognizer(library) if config is None else Recognizer(
-                library, config=config)
-        except Exception as exc:
-            notes.append(f"{name} not run: {type(exc).__name__}: {exc}")
-            continue
-        detectors[name] = _wrap(recognizer)
-    return detectors
-
-
-def _wrap(recognizer: Any) -> Detector:
-    def detect(cloud: PointCloud) -> list[tuple[str, np.ndarray]]:
-        return [(d.label, np.asarray(d.pose)) for d in recognizer.detect(cloud)]
-    return detect
+        return None
+    total = time.perf_counter() - start
+    notes.append(f"recognizer trained on {len(views)} objects in {total:.0f} s "
+                 f"({total / len(views):.1f} s per object)")
+    blended = library.blending is not None
+    main: dict[str, Method] = {
+        name: RecognizerMethod(name, library, config)
+        for name, config in MAIN_VARIANTS.items() if blended or not config.blending}
+    ablations: dict[str, Method] = {
+        sparse_dense_name(*key): RecognizerMethod(sparse_dense_name(*key), library, config)
+        for key, config in SPARSE_DENSE.items()}
+    if blended:
+        ablations.update({keypoint_name(v): RecognizerMethod(keypoint_name(v), library, c)
+                          for v, c in KEYPOINT_BLENDING.items()})
+    else:
+        notes.append("no blending variants: --blending-examples 0 trains no blending weights")
+    return RecognizerSetup(main, ablations, per_object, total)
 
 
 # -- the report
-def table(title: str, source_key: str, runs: list[MethodRun]) -> str:
-    lines = [title, f"{'method':34s} {'precision':>9s} {'recall':>7s} {'F-score':>7s} "
-             f"{'ADD-S':>6s} {'s/scene':>7s} {'failed':>6s}"]
-    for name, (p, r, f) in SOURCE_TABLES[source_key]:
-        lines.append(f"{'source: ' + name:34s} {p:9.4f} {r:7.4f} {f:7.4f} {'':>6s} "
-                     f"{'':>7s} {'':>6s}")
-    for run in runs:
-        s = run.summary
-        lines.append(f"{'ours: ' + run.method:34s} {s.precision:9.4f} {s.recall:7.4f} "
-                     f"{s.f_score:7.4f} {s.add_s_recall:6.3f} "
-                     f"{np.median(run.seconds):7.2f} {s.failed:6d}")
-    return "\n".join(lines)
-
-
 def error_histograms(runs: list[MethodRun], path: Path) -> None:
     import matplotlib
 
@@ -184,7 +150,7 @@ def error_histograms(runs: list[MethodRun], path: Path) -> None:
     plt.close(fig)
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenes", type=int, default=50, help="scenes per split (50)")
     parser.add_argument("--single-scenes", type=int, default=None,
@@ -203,7 +169,22 @@ def main() -> None:
                         help="where the splits are written as benchmark datasets")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def run_json(run: MethodRun) -> dict[str, Any]:
+    loso = run.loso_summary
+    return {"method": run.method, "split": run.split, **asdict(run.summary),
+            "median_s_per_scene": float(np.median(run.seconds)) if run.seconds else None,
+            "threshold": {"parameter": run.sweep.parameter, "fixed": run.sweep.fixed,
+                          "values": list(run.sweep.values)},
+            "loso": None if loso is None else {**asdict(loso),
+                                               "chosen_per_scene": run.loso_values},
+            "mean_step_s_per_scene": run.mean_steps(), "errors": run.errors}
+
+
+def main() -> None:
+    args = parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     progress = not args.quiet
     notes: list[str] = []
@@ -234,51 +215,83 @@ def main() -> None:
         notes.append(f"{name}: {len(cases[name])} scenes generated in "
                      f"{time.perf_counter() - start:.0f} s, written to {args.data / name}")
 
-    methods: dict[str, dict[str, Detector]] = {
-        "single": {"FPFH+RANSAC+ICP baseline": baseline_detector(views, single=True)},
-        "challenge": {"FPFH+RANSAC+ICP baseline": baseline_detector(views, single=False)}}
-    methods["willow"] = methods["challenge"]
+    multi = BaselineMethod(BASELINE, views, single=False)
+    methods: dict[str, list[Method]] = {"single": [BaselineMethod(BASELINE, views, single=True)],
+                                        "challenge": [multi], "willow": [multi]}
+    setup = None
     if not args.baseline_only:
-        recognizers = recognizer_variants(views, args, notes)
-        for split in methods:
-            methods[split] = {**methods[split], **recognizers}
+        setup = recognizer_setup(views, args, notes)
     else:
         notes.append("recognizer not run (--baseline-only)")
+    if setup is not None:
+        for split in methods:
+            methods[split] += setup.main.values()
+            if split != "single":
+                methods[split] += setup.ablations.values()
 
-    runs: dict[str, list[MethodRun]] = {}
-    for split, detectors in methods.items():
-        runs[split] = [run_method(name, detect, split, cases[split], progress)
-                       for name, detect in detectors.items()]
+    runs: dict[str, dict[str, MethodRun]] = {
+        split: {m.name: run_method(m, split, cases[split], progress) for m in split_methods}
+        for split, split_methods in methods.items()}
+    if any(len(c) < 2 for c in cases.values()):
+        notes.append("no leave-one-scene-out rows for a split of fewer than 2 scenes")
 
+    main_names = [BASELINE, *MAIN_VARIANTS]
     report = [
-        table("Table 2.3: single object instance recognition (one library object per scene)",
-              "2.3", runs["single"]),
-        table("Table 2.4: Challenge-like split (library objects only)", "2.4",
-              runs["challenge"]),
-        table("Table 2.5: Willow-like split (with imposters)", "2.5", runs["willow"]),
+        results_table("Table 2.3: single object instance recognition (one library object per "
+                      "scene)", "2.3", [r for n, r in runs["single"].items() if n in main_names]),
+        results_table("Table 2.4: Challenge-like split (library objects only)", "2.4",
+                      [r for n, r in runs["challenge"].items() if n in main_names]),
+        results_table("Table 2.5: Willow-like split (with imposters)", "2.5",
+                      [r for n, r in runs["willow"].items() if n in main_names]),
     ]
+    if setup is not None:
+        report += recognizer_tables(runs, setup, args)
     for split in ("challenge", "willow"):
-        baseline = runs[split][0].summary
+        baseline = runs[split][BASELINE].summary
         verdict = ("TOO EASY: make the benchmark harder" if baseline.f_score >= TOO_EASY
                    else "ok, below 0.99")
         report.append(f"issue 5 check, {split}: baseline F-score {baseline.f_score:.4f} "
                       f"-> {verdict}")
     for split in ("challenge", "willow"):
         path = args.out / f"pose_errors_{split}.png"
-        error_histograms(runs[split], path)
+        error_histograms([r for n, r in runs[split].items() if n in main_names], path)
         report.append(f"pose error histograms: {path}")
     for split_runs in runs.values():
-        for run in split_runs:
+        for run in split_runs.values():
             for error in run.errors[:3]:
                 report.append(f"{run.method} on {run.split}: failed {error[:200]}")
     text = "\n\n".join(["\n".join(notes), *report])
     print(text)
     (args.out / "recognition.txt").write_text(text + "\n")
+    training = None if setup is None else {
+        "total_s": setup.total_s,
+        "per_object_steps_s": {label: t.steps for label, t in setup.per_object.items()}}
     (args.out / "recognition.json").write_text(json.dumps({
         "args": {k: str(v) for k, v in vars(args).items()},
-        "runs": [{"method": r.method, "split": r.split, **asdict(r.summary),
-                  "median_s_per_scene": float(np.median(r.seconds)), "errors": r.errors}
-                 for split_runs in runs.values() for r in split_runs]}, indent=1) + "\n")
+        "training": training,
+        "runs": [run_json(r) for split_runs in runs.values() for r in split_runs.values()]},
+        indent=1) + "\n")
+
+
+def recognizer_tables(runs: dict[str, dict[str, MethodRun]], setup: RecognizerSetup,
+                      args: argparse.Namespace) -> list[str]:
+    """Tables 2.6-2.9 from the recognizer's runs."""
+    sparse_dense = {(model, query, split): runs[split][sparse_dense_name(model, query)]
+                    for model, query in SPARSE_DENSE for split in ("challenge", "willow")}
+    keypoint = {(split, ""): runs[split][sparse_dense_name("dense", "sparse")]
+                for split in ("challenge", "willow")}
+    keypoint.update({(split, variant): runs[split][keypoint_name(variant)]
+                     for variant in KEYPOINT_BLENDING for split in ("challenge", "willow")
+                     if keypoint_name(variant) in runs[split]})
+    timed = {column: runs["challenge"][name] for column, name in (
+        ("dense queries", "recognizer [blending+mf]"),
+        ("keypoint queries", keypoint_name("blending+mf")))
+        if name in runs["challenge"]}
+    if not timed:
+        timed = {"no blending": runs["challenge"]["recognizer [no blending]"]}
+    return [sparse_dense_table(sparse_dense), keypoint_blending_table(keypoint),
+            training_time_table(setup.per_object, setup.total_s, args.blending_examples),
+            detection_time_table(timed)]
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ verification and multimodal blending. The on-disk model format is in FORMAT.md.
 from .config import DetectionConfig, FeatureConfig, TrainingConfig
 from .errors import ModelLibraryError, RecognitionInputError
 from .model import Blending, FeatureModel, ModelLibrary, ObjectModel
-from .recognizer import Detection, Recognizer, StepTimes
+from .recognizer import Detection, Recognizer
+from .timing import StepTimes
 from .training import Timings, train_library, train_object
 from .views import Camera, TrainingView
 

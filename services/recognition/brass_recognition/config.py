@@ -80,6 +80,9 @@ class DetectionConfig:
     ratio_color: float = 0.6
     min_inliers: int = 5
     use_shape: bool = True
+    # off: no pose-based verification scores, declared by s^NN and the ratio test alone
+    # (Table 2.6); blending needs them
+    verification: bool = True
     blending: bool = True
     metafeatures: bool = True
     blend_threshold: float | None = None  # None: the threshold stored with the models

@@ -5,6 +5,7 @@ points, each with the observed 3-D point of its pixel; and the cluster's metafea
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import cv2
@@ -21,6 +22,7 @@ from .features import (
     shape_context,
 )
 from .geometry import voxel_count
+from .timing import StepTimes
 from .training import masked_crop
 
 
@@ -56,7 +58,11 @@ def _grid(mask: np.ndarray, stride: int, offset: int = 0) -> tuple[np.ndarray, n
 
 def cluster_queries(rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray, fx: float,
                     features: FeatureConfig, config: DetectionConfig,
-                    grid_offset: int = 0) -> ClusterQueries:
+                    grid_offset: int = 0, times: StepTimes | None = None) -> ClusterQueries:
+    """The cluster's query features; ``times`` gets the seconds of each modality (the
+    crop and grey image count to SIFT, which needs them first)."""
+    times = times if times is not None else StepTimes()
+    start = time.perf_counter()
     width = mask.shape[1]
     crop, window = masked_crop(rgb, mask, config.pixels(config.mask_border_px, width))
     local_mask = mask[window]
@@ -71,10 +77,12 @@ def cluster_queries(rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray, fx: floa
     textured = energy >= features.sift_min_contrast
     sift_set = QuerySet(points[rows[textured], cols[textured]].astype(np.float64),
                         desc[textured])
+    start = times.add("Feature extraction, SIFT", start)
     c_rows, c_cols = _grid(local_mask, config.pixels(config.color_stride_px, width),
                             grid_offset)
     lab = lab_of(crop, features)
     color_set = QuerySet(points[c_rows, c_cols].astype(np.float64), lab[c_rows, c_cols])
+    start = times.add("Feature extraction, color", start)
     if config.use_shape:
         edges = edge_points(gray, local_mask, features.shape_edge_step_px)
         shape = shape_context(edges.rows, edges.cols, points[edges.rows, edges.cols, 2], fx,
@@ -82,13 +90,16 @@ def cluster_queries(rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray, fx: floa
         shape_set = QuerySet(points[edges.rows, edges.cols].astype(np.float64), shape)
     else:
         shape_set = QuerySet(np.zeros((0, 3)), np.zeros((0, 1), np.float32))
+    start = times.add("Feature extraction, shape", start)
     hsv = cv2.cvtColor(crop, cv2.COLOR_RGB2HSV)
     gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3) / 4.0
     gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3) / 4.0
     magnitude = np.sqrt(gx * gx + gy * gy)[local_mask]
     cluster_points = points[local_mask]
-    return ClusterQueries(
+    queries = ClusterQueries(
         mask, sift_set, color_set, shape_set,
         float(np.median(hsv[..., 1][local_mask])) / 255.0,
         float((magnitude > 10).mean()) if magnitude.size else 0.0,
         voxel_count(cluster_points.astype(np.float64), 0.005))
+    times.add("Metafeatures", start)
+    return queries

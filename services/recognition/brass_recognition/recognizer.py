@@ -6,7 +6,7 @@ consistency (Sections 2.2.4.4-2.2.4.5)."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,6 +19,7 @@ from .model import ModelLibrary
 from .pose import ransac_pose
 from .queries import ClusterQueries, cluster_queries
 from .segmentation import cluster_pixels, find_table, object_pixels
+from .timing import StepTimes
 from .verification import verify
 from .views import Camera, check_organized
 
@@ -79,18 +80,6 @@ def scene_arrays(cloud: Any) -> SceneArrays:
     return SceneArrays(xyz, rgb, camera, gravity)
 
 
-@dataclass
-class StepTimes:
-    """Seconds per detection step (Table 2.9)."""
-
-    steps: dict[str, float] = field(default_factory=dict)
-
-    def add(self, step: str, start: float) -> float:
-        now = time.perf_counter()
-        self.steps[step] = self.steps.get(step, 0.0) + now - start
-        return now
-
-
 class Recognizer:
     """Detects the library's objects in organized colour point clouds."""
 
@@ -105,6 +94,10 @@ class Recognizer:
             raise RecognitionInputError(
                 "config: blending is on but the model library has no blending weights "
                 "(train them with blending_examples > 0, or set blending=False)")
+        if self.config.blending and not self.config.verification:
+            raise RecognitionInputError(
+                "config: blending weighs the verification scores, but verification is off "
+                "(set verification=True, or blending=False)")
         for obj in library.objects:
             for model in obj.features.values():
                 _ = model.tree
@@ -114,11 +107,11 @@ class Recognizer:
     def score_cluster(self, rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray,
                       camera: Camera, exclude: frozenset[int] = frozenset(),
                       grid_offset: int = 0, times: StepTimes | None = None) -> ClusterScores:
-        times = times or StepTimes()
+        times = times if times is not None else StepTimes()
         cfg = self.config
+        q = cluster_queries(rgb, xyz, mask, camera.fx, self.library.features, cfg, grid_offset,
+                            times)
         start = time.perf_counter()
-        q = cluster_queries(rgb, xyz, mask, camera.fx, self.library.features, cfg, grid_offset)
-        start = times.add("Feature extraction", start)
         correspondences = self._correspondences(q, exclude)
         rng = np.random.default_rng(cfg.seed)
         objects, raw, poses = [], [], []
@@ -130,7 +123,7 @@ class Recognizer:
             raw.append([hypothesis.inliers, 0, 0, 0])
         start = times.add("RANSAC pose estimation", start)
         for row, (obj, pose) in enumerate(zip(objects, poses, strict=True)):
-            if raw[row][0] < 3:
+            if raw[row][0] < 3 or not cfg.verification:
                 continue
             model = self.library.objects[obj]
             raw[row][1] = verify(model.feature(self.modality), pose, q.sift.points,
@@ -190,9 +183,11 @@ class Recognizer:
     def _rules(self, e: ClusterEvidence) -> tuple[int, float] | None:
         """Section 2.2.4.2: the colour ratio check drops the hypotheses whose colour the
         pose contradicts; of the rest the best by s^NN must pass the ratio test against the
-        runner-up and rank first in at least half of the model scores."""
+        runner-up and rank first in at least half of the model scores. Without verification
+        (Table 2.6) only the ratio test on s^NN is left."""
         cfg = self.config
-        left = np.flatnonzero(self._colour_passes(e))
+        passes = self._colour_passes(e) if cfg.verification else np.ones(len(e.objects), bool)
+        left = np.flatnonzero(passes)
         if len(left) == 0:
             return None
         raw = e.raw[left]
@@ -203,6 +198,8 @@ class Recognizer:
         second = raw[order[1], 0] if len(order) > 1 else 0.0
         if second > 0 and raw[best, 0] / second < cfg.ratio_nn:
             return None
+        if not cfg.verification:
+            return int(left[best]), float(raw[best, 0])
         columns = [0, 1, 2] + ([3] if cfg.use_shape else [])
         firsts = sum(raw[best, j] >= raw[:, j].max() for j in columns)
         if firsts * 2 < len(columns):
@@ -251,7 +248,9 @@ class Recognizer:
         found = []
         for mask in masks:
             scores = self.score_cluster(scene.rgb, scene.xyz, mask, scene.camera, times=times)
+            start = time.perf_counter()
             decision = self.decide(scores)
+            times.add("Declaration (rules or blending)", start)
             if decision is None:
                 continue
             row, score = decision

@@ -125,7 +125,8 @@ def view_features(view: ViewLike, hits: np.ndarray, config: TrainingConfig,
     k_desc, _ = sift.describe(k_rows, k_cols,
                                      cell_pixels(depth[k_rows, k_cols], fx, features))
     models["keypoint"] = (points[k_rows, k_cols].astype(np.float32), k_desc)
-    clock.lap("Feature extraction, SIFT")
+    # the sparse models of Section 2.3.5 are extra: Table 2.8's SIFT row is the dense one
+    clock.lap("Feature extraction, SIFT keypoints")
     return ViewFeatures(models)
 
 

@@ -5,13 +5,18 @@ the scene consistency check."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from brass_recognition.blending import ClusterEvidence
 from brass_recognition.config import DetectionConfig, FeatureConfig
+from brass_recognition.errors import RecognitionInputError
 from brass_recognition.features import DenseSift, cell_pixels
 from brass_recognition.geometry import transform, voxel_groups
-from brass_recognition.model import FeatureModel
+from brass_recognition.model import Blending, FeatureModel
 from brass_recognition.pose import ransac_pose
 from brass_recognition.recognizer import Recognizer, _Hypothesis, scene_arrays
+from brass_recognition.timing import StepTimes
 from brass_recognition.verification import verify
+from brass_recognition.views import Camera
 from scipy.spatial.transform import Rotation
 
 import brass
@@ -91,3 +96,46 @@ def test_a_hypothesis_floating_in_front_of_the_table_is_inconsistent():
     floating[2, 3] = 0.4            # where the camera sees the table through it
     assert recognizer._supported(scene, _Hypothesis(0, on_table, 1, 1, mask)) > 0.3
     assert recognizer._supported(scene, _Hypothesis(0, floating, 1, 1, mask)) == 0.0
+
+
+def two_candidates(first_colour: float, second: list[float]) -> ClusterEvidence:
+    """Object 0 with 20 RANSAC inliers and ``first_colour`` verified colour features,
+    object 1 with 5 inliers and the SIFT, colour, shape verification scores ``second``;
+    100 queries of each kind."""
+    return ClusterEvidence(np.array([0, 1]),
+                           np.array([[20.0, 0, first_colour, 0], [5.0, *second]]),
+                           np.full(3, 100.0), 0.5, 0.5, np.ones(2))
+
+
+def test_without_verification_the_ratio_test_alone_declares():
+    verified = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
+    ratio_only = Recognizer(tiny_library(),
+                            config=DetectionConfig(blending=False, verification=False))
+    no_colour = two_candidates(0, [0, 0, 0])          # both fail the colour check
+    outvoted = two_candidates(70, [50, 90, 50])       # object 1 first in every verification
+    assert verified._rules(no_colour) is None
+    assert verified._rules(outvoted) is None
+    assert ratio_only._rules(no_colour) == (0, 20.0)
+    assert ratio_only._rules(outvoted) == (0, 20.0)
+
+
+def test_blending_without_verification_is_refused():
+    library = tiny_library()
+    library.blending = Blending({"plain": [0.0] * 5, "metafeatures": [0.0] * 40},
+                                {"plain": 0.0, "metafeatures": 0.0})
+    with pytest.raises(RecognitionInputError, match="verification is off"):
+        Recognizer(library, config=DetectionConfig(blending=True, verification=False))
+
+
+def test_scoring_a_cluster_records_the_seconds_of_each_stage():
+    recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
+    rng = np.random.default_rng(7)
+    texture = (rng.random((48, 64, 3)) * 255).astype(np.uint8)
+    mask = np.zeros((48, 64), bool)
+    mask[10:40, 15:50] = True
+    times = StepTimes()
+    recognizer.score_cluster(texture, table_cloud(0.6), mask, Camera.from_any(K), times=times)
+    assert {"Feature extraction, SIFT", "Feature extraction, color",
+            "Feature extraction, shape", "Metafeatures",
+            "RANSAC pose estimation"} <= set(times.steps)
+    assert all(seconds >= 0 for seconds in times.steps.values())

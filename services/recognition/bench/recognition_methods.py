@@ -1,0 +1,144 @@
+"""The methods the recognition bench runs, each with the acceptance threshold it sweeps for
+the leave-one-scene-out selection (Section 2.3.2): the FPFH baseline's ICP fitness, and the
+recognizer's colour ratio (rules), ratio test (no verification) or blending threshold.
+
+A method answers a scene twice: ``detect`` at its fixed threshold (the run that is timed)
+and then ``sweep`` at every threshold of its grid. The baseline's threshold only drops
+finished detections, so its sweep filters one permissive run. The recognizer's threshold
+acts inside detection (it decides which clusters are re-segmented and which duplicates the
+consistency check keeps), so its sweep re-runs detection at every value, exactly; the
+expensive part, scoring a cluster, does not depend on the threshold and is remembered for
+the scene, so a re-run costs its segmentation and decisions only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from brass_recognition import DetectionConfig, ModelLibrary, Recognizer, StepTimes
+from brass_recognition.baseline_fpfh import BaselineConfig, FpfhBaseline
+from brass_recognition.blending import WITH_META, WITHOUT_META
+from brass_recognition.recognizer import ClusterScores
+from brass_recognition.scenes import TrainingView
+from brass_recognition.views import Camera
+
+from brass import PointCloud
+
+Found = list[tuple[str, np.ndarray]]
+
+COLOUR_RATIOS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+NN_RATIOS = (1.0, 1.1, 1.25, 1.5, 1.75, 2.0, 2.5)
+FITNESSES = (0.0, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8)
+# the blending threshold's grid, in steps of the trained threshold's size around it: the
+# grid comes from training alone, so no scene's detections shape it
+BLEND_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
+
+
+@dataclass(frozen=True)
+class ThresholdSweep:
+    """The threshold a method is swept over: its name, the values (ascending) and the value
+    of the fixed-threshold run."""
+
+    parameter: str
+    values: tuple[float, ...]
+    fixed: float
+
+    @classmethod
+    def around(cls, parameter: str, grid: tuple[float, ...], fixed: float) -> ThresholdSweep:
+        return cls(parameter, tuple(sorted({*grid, fixed})), fixed)
+
+
+class BaselineMethod:
+    """FPFH + RANSAC + ICP; with ``single`` only the best-scoring object (Table 2.3)."""
+
+    def __init__(self, name: str, views: dict[str, list[TrainingView]], single: bool) -> None:
+        self.name = name
+        self.single = single
+        fixed = 0.0 if single else BaselineConfig().accept_fitness
+        self.sweep_spec = ThresholdSweep.around("accept_fitness", FITNESSES, fixed)
+        # everything is kept, the thresholds are applied to the fitness afterwards: a label
+        # is reported from its best cluster, which is the same cluster at any threshold
+        self.baseline = FpfhBaseline.from_training_views(views, BaselineConfig(accept_fitness=0))
+        self.steps: dict[str, float] | None = None
+        self._last: list[Any] = []
+
+    def detect(self, cloud: PointCloud) -> Found:
+        found = self.baseline.detect(cloud)
+        self._last = found[:1] if self.single else found
+        return self._at(self.sweep_spec.fixed)
+
+    def sweep(self, cloud: PointCloud) -> list[Found]:
+        return [self._at(value) for value in self.sweep_spec.values]
+
+    def _at(self, fitness: float) -> Found:
+        return [(d.label, d.pose) for d in self._last if d.score >= fitness]
+
+
+class _RememberingRecognizer(Recognizer):
+    """A recognizer whose cluster scores are looked up in ``memo`` (shared by the
+    recognizers of one sweep, emptied per scene) before they are computed."""
+
+    def __init__(self, library: ModelLibrary, config: DetectionConfig,
+                 memo: dict[tuple[Any, ...], ClusterScores]) -> None:
+        super().__init__(library, config=config)
+        self.memo = memo
+
+    def score_cluster(self, rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray,
+                      camera: Camera, exclude: frozenset[int] = frozenset(),
+                      grid_offset: int = 0, times: StepTimes | None = None) -> ClusterScores:
+        key = (mask.shape, hashlib.blake2b(np.packbits(mask).tobytes()).digest(), exclude,
+               grid_offset)
+        if key not in self.memo:
+            self.memo[key] = super().score_cluster(rgb, xyz, mask, camera, exclude,
+                                                   grid_offset, times)
+        return self.memo[key]
+
+
+def recognizer_sweep(library: ModelLibrary, config: DetectionConfig) -> ThresholdSweep:
+    """What decides acceptance in ``config``: the blending threshold, else the colour ratio
+    check, else (no verification) the ratio test."""
+    if config.blending:
+        assert library.blending is not None
+        key = WITH_META if config.metafeatures else WITHOUT_META
+        trained = library.blending.thresholds[key]
+        fixed = trained if config.blend_threshold is None else config.blend_threshold
+        size = max(abs(trained), 0.1)
+        return ThresholdSweep.around("blend_threshold",
+                                     tuple(trained + size * s for s in BLEND_STEPS), fixed)
+    if config.verification:
+        return ThresholdSweep.around("ratio_color", COLOUR_RATIOS, config.ratio_color)
+    return ThresholdSweep.around("ratio_nn", NN_RATIOS, config.ratio_nn)
+
+
+class RecognizerMethod:
+    """The recognizer in one configuration; ``steps`` holds the stage times of the last
+    fixed-threshold run (Table 2.9)."""
+
+    def __init__(self, name: str, library: ModelLibrary, config: DetectionConfig) -> None:
+        self.name = name
+        self.sweep_spec = recognizer_sweep(library, config)
+        self.memo: dict[tuple[Any, ...], ClusterScores] = {}
+        self.fixed = _RememberingRecognizer(library, self._at(config, self.sweep_spec.fixed),
+                                            self.memo)
+        self.swept = [_RememberingRecognizer(library, self._at(config, value), self.memo)
+                      for value in self.sweep_spec.values]
+        self.steps: dict[str, float] | None = None
+
+    def _at(self, config: DetectionConfig, value: float) -> DetectionConfig:
+        return replace(config, **{self.sweep_spec.parameter: value})
+
+    def detect(self, cloud: PointCloud) -> Found:
+        self.memo.clear()
+        times = StepTimes()
+        found = self.fixed.detect(cloud, times)
+        self.steps = times.steps
+        return [(d.label, np.asarray(d.pose)) for d in found]
+
+    def sweep(self, cloud: PointCloud) -> list[Found]:
+        found = [[(d.label, np.asarray(d.pose)) for d in recognizer.detect(cloud)]
+                 for recognizer in self.swept]
+        self.memo.clear()
+        return found
