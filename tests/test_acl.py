@@ -151,13 +151,17 @@ def test_call_credentials_cannot_be_forged_or_outlive_their_call():
 
 
 def test_a_call_credential_only_calls(platform):
+    import secrets
     import time
 
     import httpx
 
     from brass_registry.identity import sign_call_credential
 
-    secret = platform.redis().get("brass:secret:calls")
+    redis = platform.redis()
+    # Made by the first gateway that signs one; made here (the same way) if none has yet.
+    redis.set("brass:secret:calls", secrets.token_hex(32), nx=True)
+    secret = redis.get("brass:secret:calls")
     chain = ["acltest/caller@1.0.0"]
     credential = sign_call_credential(secret, "local-admin", int((time.time() + 60) * 1000),
                                       chain)

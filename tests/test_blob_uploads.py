@@ -3,17 +3,17 @@ that is not a tar of files refused with its own status."""
 
 from __future__ import annotations
 
-import hashlib
 import io
 import tarfile
 from typing import Any
 
+from brass._digest import content_digest
 from brass._tar import tar_parts
 
 
 def test_a_tar_of_blobs_is_stored_and_broken_ones_are_refused(platform: Any) -> None:
     content = b"a blob sent in a batch"
-    digest = hashlib.sha256(content).hexdigest()
+    digest = content_digest(content)
     tar = b"".join(tar_parts([(digest, content)]))
     with platform.http() as http:
         stored = http.post("/v1/blobs", content=tar,

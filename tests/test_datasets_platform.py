@@ -19,6 +19,7 @@ import brass
 from brass import Service, String, data_resource, input, output
 from brass._cli import main as brass_main
 from brass._dataset_cli import DatasetTransfer
+from brass._digest import content_digest
 from brass_registry.dataset_access import add_owner_sync
 from brass_registry.datasets import FilesystemDatasetStore
 from brass_registry.identity import TokenStore
@@ -86,47 +87,53 @@ def store(platform) -> FilesystemDatasetStore:
     return FilesystemDatasetStore(platform.home / "datasets")
 
 
-def transfer(platform, token: str | None = None) -> DatasetTransfer:
+def transfer(platform, token: str | None = None, mode: str = "http") -> DatasetTransfer:
     return DatasetTransfer(brass.Client(platform.url, token=token or platform.token,
-                                        timeout_s=120), progress=False)
+                                        timeout_s=120), progress=False, transfer=mode)
 
 
-def test_push_pull_ls_versions_diff_and_tag_a_ycb_bigbird_tree(platform, cli, tmp_path):
-    source = make_tree(tmp_path / "objects", YCB_BIGBIRD)
-    code, out = cli("dataset", "push", str(source), "lab/objects", "-m", "first", "-q")
+@pytest.mark.parametrize("mode", ["http", "local"])
+def test_push_pull_ls_versions_diff_and_tag_a_ycb_bigbird_tree(platform, cli, tmp_path,
+                                                               monkeypatch, mode):
+    monkeypatch.setenv("BRASS_TRANSFER", mode)
+    tree = {rel: data + mode.encode() for rel, data in YCB_BIGBIRD.items()}  # new content
+    source = make_tree(tmp_path / "objects", tree)
+    code, out = cli("dataset", "push", str(source), f"lab/objects_{mode}", "-m", "first", "-q")
     assert code == 0, out
-    assert f"lab/objects@1: {len(YCB_BIGBIRD)} files" in out and "uploaded 8 blobs" in out
-    code, out = cli("dataset", "ls", "lab/objects", "bigbird/advil_liqui_gels/masks")
+    assert f"lab/objects_{mode}@1: {len(tree)} files" in out and "uploaded 8 blobs" in out
+    code, out = cli("dataset", "ls", f"lab/objects_{mode}", "bigbird/advil_liqui_gels/masks")
     assert "bigbird/advil_liqui_gels/masks/NP1_0_mask.pbm" in out and "textured.obj" not in out
-    (source / "ycb/011_banana/google_16k/textured.obj").write_bytes(b"v 1 1 1\n")
+    (source / "ycb/011_banana/google_16k/textured.obj").write_bytes(b"v 1 1 %s\n" % mode.encode())
     (source / "bigbird/advil_liqui_gels/calibration.h5").unlink()
-    code, out = cli("dataset", "push", str(source), "lab/objects", "-m", "second", "-q",
-                    "--tag", "golden")
-    assert code == 0 and "lab/objects@2" in out
+    code, out = cli("dataset", "push", str(source), f"lab/objects_{mode}", "-m", "second",
+                    "-q", "--tag", "golden")
+    assert code == 0 and f"lab/objects_{mode}@2" in out
     assert "uploaded 1 blobs" in out and "7 already stored" in out  # only the new content
-    code, out = cli("dataset", "versions", "lab/objects")
+    code, out = cli("dataset", "versions", f"lab/objects_{mode}")
     assert out.index("@2") < out.index("@1") and "[golden]" in out and "second" in out
-    code, out = cli("dataset", "diff", "lab/objects@1", "golden")
+    code, out = cli("dataset", "diff", f"lab/objects_{mode}@1", "golden")
     assert "0 added, 1 removed, 1 changed" in out
     assert "- bigbird/advil_liqui_gels/calibration.h5" in out
     assert "~ ycb/011_banana/google_16k/textured.obj" in out
-    code, out = cli("dataset", "tag", "lab/objects@1", "original")
-    assert code == 0 and "lab/objects@1 is tagged 'original'" in out
-    code, out = cli("dataset", "tag", "lab/objects@2", "original")
+    code, out = cli("dataset", "tag", f"lab/objects_{mode}@1", "original")
+    assert code == 0 and f"lab/objects_{mode}@1 is tagged 'original'" in out
+    code, out = cli("dataset", "tag", f"lab/objects_{mode}@2", "original")
     assert code == 1 and "already names version 1; move it with --force" in out
-    code, out = cli("dataset", "pull", "lab/objects@original", str(tmp_path / "copy"), "-q")
+    code, out = cli("dataset", "pull", f"lab/objects_{mode}@original", str(tmp_path / "copy"),
+                    "-q")
     assert code == 0 and "downloaded 8 blobs" in out
-    for rel, data in YCB_BIGBIRD.items():
+    for rel, data in tree.items():
         assert (tmp_path / "copy" / rel).read_bytes() == data
-    code, out = cli("dataset", "pull", "lab/objects@original", str(tmp_path / "copy"), "-q")
-    assert f"{len(YCB_BIGBIRD)} files already there" in out and "downloaded 0 blobs" in out
+    code, out = cli("dataset", "pull", f"lab/objects_{mode}@original", str(tmp_path / "copy"),
+                    "-q")
+    assert f"{len(tree)} files already there" in out and "downloaded 0 blobs" in out
     code, out = cli("dataset", "ls")
-    assert "lab/objects" in out and "golden@2" in out
+    assert f"lab/objects_{mode}" in out and "golden@2" in out
 
 
 def test_an_interrupted_push_resumes_with_what_is_missing(platform, tmp_path, monkeypatch):
     monkeypatch.setattr("brass._dataset_cli.BATCH_FILES", 40)
-    files = {f"scan_{i:04d}.bin": hashlib.sha256(str(i).encode()).digest() * 64
+    files = {f"scan_{i:04d}.bin": content_digest(str(i).encode()).encode() * 32
              for i in range(600)}
     source = make_tree(tmp_path / "scans", files)
     client = transfer(platform)
@@ -141,7 +148,7 @@ def test_an_interrupted_push_resumes_with_what_is_missing(platform, tmp_path, mo
         client.push(source, "lab/interrupted_scans", on_batch=interrupt)
     with pytest.raises(brass.NotFound, match="lab/interrupted_scans does not exist"):
         client.client.get_json("/v1/datasets/lab/interrupted_scans/latest")  # no version yet
-    digests = sorted({hashlib.sha256(d).hexdigest() for d in files.values()})
+    digests = sorted({content_digest(d) for d in files.values()})
     left = client.missing(brass.DatasetRef.parse("lab/interrupted_scans"), digests)
     assert 0 < len(left) < len(digests)  # some batches landed before the interruption
     report = client.push(source, "lab/interrupted_scans")
@@ -177,7 +184,7 @@ def test_datasets_are_browsable_through_the_gateway(platform, tmp_path):
 
 
 def test_uploads_that_leave_the_dataset_root_are_refused(platform, tmp_path, cli):
-    blob = hashlib.sha256(b"x").hexdigest()
+    blob = content_digest(b"x")
     with platform.http() as http:
         assert http.put(f"/v1/blobs/{blob}", content=b"x").status_code == 200
         for path, why in (("../escape", "leaves the dataset root"),
@@ -200,8 +207,10 @@ def test_uploads_that_leave_the_dataset_root_are_refused(platform, tmp_path, cli
     assert "lab/escape" not in store(platform).list_datasets()
 
 
-def test_blobs_are_checked_against_their_names(platform):
-    wrong = hashlib.sha256(b"what was meant").hexdigest()
+@pytest.mark.parametrize("kind", ["blake3", "sha256 (blobs made before BLAKE3)"])
+def test_blobs_are_checked_against_their_names(platform, kind):
+    meant = b"what was meant"
+    wrong = content_digest(meant) if kind == "blake3" else hashlib.sha256(meant).hexdigest()
     with platform.http() as http:
         answer = http.put(f"/v1/blobs/{wrong}", content=b"what was sent")
         assert answer.status_code == 422 and "nothing was stored" in answer.text
@@ -211,18 +220,20 @@ def test_blobs_are_checked_against_their_names(platform):
         assert answer.json()["error"]["details"]["missing"] == [wrong]
 
 
-def test_a_corrupt_blob_is_reported_and_never_served(platform, tmp_path):
-    secret = b"the original content " * 10
-    transfer(platform).push(make_tree(tmp_path / "c", {"data.bin": secret}), "lab/corrupt")
-    blob = store(platform).blob_path(hashlib.sha256(secret).hexdigest())
+@pytest.mark.parametrize("mode", ["http", "local"])
+def test_a_corrupt_blob_is_reported_and_never_served(platform, tmp_path, mode):
+    secret = b"the original content %s " % mode.encode() * 10
+    transfer(platform, mode=mode).push(make_tree(tmp_path / "c", {"data.bin": secret}),
+                                       f"lab/corrupt_{mode}")
+    blob = store(platform).blob_path(content_digest(secret))
     os.chmod(blob, 0o644)
     blob.write_bytes(b"flipped bits " * 10)
     with platform.http() as http:
-        answer = http.get("/v1/datasets/lab/corrupt/latest/files/data.bin")
+        answer = http.get(f"/v1/datasets/lab/corrupt_{mode}/latest/files/data.bin")
         assert answer.status_code == 500 and "is corrupt" in answer.json()["error"]["message"]
         assert b"flipped" not in answer.content
     with pytest.raises(brass.InternalError, match="corrupt"):
-        transfer(platform).pull("lab/corrupt", tmp_path / "pulled")
+        transfer(platform, mode=mode).pull(f"lab/corrupt_{mode}", tmp_path / "pulled")
     assert not (tmp_path / "pulled" / "data.bin").exists()
 
 
@@ -272,7 +283,7 @@ def test_read_only_resources_are_materialised_once_and_pinned(platform, tmp_path
     marker = _cache_tree(platform, "lab/kitchen", 1) / ".brass-complete"
     built = marker.stat().st_ino  # a rebuild makes a new marker file
     mug = marker.parent / "files" / "objects" / "mug.txt"
-    blob = store(platform).blob_path(hashlib.sha256(b"mug").hexdigest())
+    blob = store(platform).blob_path(content_digest(b"mug"))
     # a hard link, not a copy (built by the gateway when workers run as other users, who
     # may not hard-link the platform's blobs)
     assert mug.stat().st_ino == blob.stat().st_ino and mug.stat().st_mode & 0o222 == 0
@@ -358,7 +369,7 @@ def test_dataset_help_lists_every_verb(capsys):
 
 
 def test_large_files_stream_one_by_one_both_ways(platform, tmp_path):
-    """Files over 16 MB go as single streamed blobs (PUT /v1/blobs/{sha256}, GET .../files),
+    """Files over 16 MB go as single streamed blobs (PUT /v1/blobs/{digest}, GET .../files),
     whatever characters their names hold."""
     big = hashlib.sha256(b"seed").digest() * (17 * 1024 * 1024 // 32 + 1)
     name = "scans/scan #1 (raw)?.bin"

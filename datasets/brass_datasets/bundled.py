@@ -13,7 +13,6 @@ registered when the package is installed.
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import logging
 import tempfile
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from brass import NotFound, PointCloud
+from brass._digest import file_digest
 from brass._references import DatasetRef
 from brass._resources import dataset_tree
 
@@ -124,9 +124,10 @@ def bundled_specs() -> dict[str, BenchmarkSpec]:
     return {s.task: s for s in (b.spec() for b in bundled_datasets() if b.spec is not None)}
 
 
-def _digests(root: Path) -> dict[str, str]:
-    return {rel: hashlib.sha256(path.read_bytes()).hexdigest()
-            for rel, path in dataset_tree(root).items()}
+def _digests(root: Path, current: dict[str, str]) -> dict[str, str]:
+    """The blob names of a tree's files, each made as its file's ``current`` name was (so
+    that a head stored under older names compares equal to the same files)."""
+    return {rel: file_digest(path, current.get(rel)) for rel, path in dataset_tree(root).items()}
 
 
 def register_bundled_benchmarks(store: Any, deferred: bool = False,
@@ -152,7 +153,7 @@ def register_bundled_benchmarks(store: Any, deferred: bool = False,
             with tempfile.TemporaryDirectory(prefix="brass-bench-") as tmp:
                 root = Path(tmp)
                 bundled.write(root)
-                if current != _digests(root) or not recorded:
+                if current != _digests(root, current) or not recorded:
                     store.push_directory(root, bundled.dataset, message, "brass",
                                          public=True)
                     pushed.append(bundled.dataset)

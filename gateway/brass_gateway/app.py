@@ -60,10 +60,13 @@ def create_app(settings: GatewaySettings, extra_routers: tuple[Any, ...] = ()) -
         holder["state"] = state
         app.state.brass = state
         sweeper = asyncio.create_task(_sweep_payloads(state))
+        if settings.transfer_socket:  # ready before the first push asks for it
+            asyncio.get_running_loop().run_in_executor(None, state.transfer_server.start)
         try:
             yield
         finally:
             sweeper.cancel()
+            state.close()
             await state.broker.stop()
             await state.catalog.stop()
             await state.redis.aclose()

@@ -26,6 +26,9 @@ class GatewaySettings:
     # read-only mapping's tree in this worker cache before handing the call on, because the
     # kernel lets only the blobs' owner hard-link them (fs.protected_hardlinks).
     materialize_cache: Path | None = None
+    # Same-host dataset transfers by file descriptor (brass_registry.local_transfer); off,
+    # clients on this machine push and pull over HTTP like any other.
+    transfer_socket: bool = True
     gateway_id: str = field(default_factory=lambda: f"gw-{os.getpid()}-{secrets.token_hex(3)}")
 
     @classmethod
@@ -41,6 +44,7 @@ class GatewaySettings:
             "rate_per_s": float(os.environ.get("BRASS_RATE_PER_S", 1000)),
             "rate_burst": float(os.environ.get("BRASS_RATE_BURST", 2000)),
             "max_queue": int(os.environ.get("BRASS_MAX_QUEUE", 10_000)),
+            "transfer_socket": os.environ.get("BRASS_TRANSFER_SOCKET", "1") != "0",
         }
         if os.environ.get("BRASS_PAYLOAD_DIR"):
             values["payload_dir"] = Path(os.environ["BRASS_PAYLOAD_DIR"])

@@ -8,6 +8,7 @@ from functools import lru_cache
 from typing import Any
 
 from brass import _keys
+from brass._exceptions import NotFound
 from brass._payloads import FilePayloadStore, PayloadStore
 from brass._types import TypeSpec, parse_type_name
 from brass_registry.catalog import CachedCatalog
@@ -42,6 +43,7 @@ class GatewayState:
     limits: Limits | None = None
     call_secret: bytes | None = None
     _materializer: Any = None
+    _transfer: Any = None
 
     @property
     def materializer(self) -> Any:
@@ -54,6 +56,24 @@ class GatewayState:
             blobs = blob_store_from_env(self.settings.home / "datasets")
             self._materializer = LocalMaterializer(blobs, self.settings.materialize_cache)
         return self._materializer
+
+    @property
+    def transfer_server(self) -> Any:
+        """This process's same-host transfer socket (``brass_registry.local_transfer``);
+        ``close`` removes it. NotFound when the settings turn it off."""
+        if not self.settings.transfer_socket:
+            raise NotFound("this gateway offers no same-host transfer socket "
+                           "(BRASS_TRANSFER_SOCKET=0); push and pull over HTTP")
+        if self._transfer is None:
+            from brass_registry.local_transfer import TransferServer
+
+            self._transfer = TransferServer(self.settings.home / "transfer",
+                                            self.settings.home / "datasets")
+        return self._transfer
+
+    def close(self) -> None:
+        if self._transfer is not None:
+            self._transfer.close()
 
     def __post_init__(self) -> None:
         if self.limits is None:

@@ -1,8 +1,9 @@
-"""The object store: content-addressed blobs, each named by the SHA-256 of its content.
+"""The object store: content-addressed blobs, each named by the hash of its content
+(``brass._digest``: BLAKE3 for new blobs, SHA-256 for those stored before).
 
 A blob is stored once however many datasets, versions and paths hold it. ``BlobStore`` is
 the interface every dataset component uses; ``FilesystemBlobStore`` keeps
-``<root>/<sha[:2]>/<sha>`` (under the Brass home by default, a shared volume in compose) as
+``<root>/<hex[:2]>/<digest>`` (under the Brass home by default, a shared volume in compose) as
 read-only files, so worker caches can hard-link them; ``S3BlobStore`` (``s3_blobs.py``)
 keeps the same keys in an S3-compatible bucket. ``blob_store_from_env`` picks one.
 
@@ -13,10 +14,8 @@ never served).
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import os
-import re
 import tempfile
 import threading
 from collections import OrderedDict
@@ -25,26 +24,32 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO, Protocol
 
-from brass._digest import CHUNK, sha256_file
+from brass._digest import (
+    CHUNK,
+    DIGEST_FORMS,
+    DIGEST_RE,
+    ContentHash,
+    content_digest,
+    file_digest,
+    hex_part,
+)
 from brass._exceptions import InternalError, NotFound, ValidationError
 
 Data = bytes | bytearray | memoryview
 _names = itertools.count()
-_DIGEST_RE = re.compile(r"^[0-9a-f]{64}$")
 BLOB_STORE_ENV = "BRASS_BLOB_STORE"        # unset or "file": filesystem; "s3://bucket/prefix"
 S3_ENDPOINT_ENV = "BRASS_S3_ENDPOINT_URL"  # e.g. a MinIO, Ceph or moto server
 
 
 @dataclass(frozen=True)
 class Blob:
-    digest: str  # sha256 hex of the content
+    digest: str  # the content's digest (brass._digest)
     size: int
 
 
 def check_digest(digest: str) -> str:
-    if not isinstance(digest, str) or not _DIGEST_RE.match(digest):
-        raise ValidationError(f"blob id {digest!r}: expected a SHA-256 digest as 64 lowercase "
-                              "hex digits")
+    if not isinstance(digest, str) or not DIGEST_RE.match(digest):
+        raise ValidationError(f"blob id {digest!r}: expected a content digest, {DIGEST_FORMS}")
     return digest
 
 
@@ -62,6 +67,10 @@ class BlobWriter(Protocol):
 
     def write(self, data: Data) -> None: ...
 
+    def digest(self) -> str:
+        """The digest of what was written so far."""
+        ...
+
     def commit(self, digest: str | None = None) -> Blob:
         """Store the bytes as ``digest``; ValidationError (nothing stored) if they hash to
         something else. ``None`` trusts the content (it was made here, not sent)."""
@@ -77,7 +86,9 @@ class BlobStore(Protocol):
 
     def put_file(self, path: Path) -> Blob: ...
 
-    def writer(self) -> BlobWriter: ...
+    def writer(self, like: str | None = None) -> BlobWriter:
+        """An upload, hashed as it arrives the way ``like`` was made (default: BLAKE3)."""
+        ...
 
     def read(self, digest: str, where: str) -> bytes:
         """The whole content, verified."""
@@ -106,11 +117,11 @@ def missing(store: BlobStore, digests: Iterable[str]) -> list[str]:
 def put_bytes(store: BlobStore, data: bytes) -> Blob:
     writer = store.writer()
     writer.write(data)
-    return writer.commit(hashlib.sha256(data).hexdigest())
+    return writer.commit(content_digest(data))
 
 
 def put_chunks(store: BlobStore, digest: str, chunks: Iterable[Data]) -> Blob:
-    writer = store.writer()
+    writer = store.writer(check_digest(digest))
     try:
         for chunk in chunks:
             writer.write(chunk)
@@ -124,29 +135,31 @@ class Readable(Protocol):
     def readinto(self, buffer: memoryview) -> int | None: ...
 
 
-def copy_hashing(source: Readable, target: BinaryIO) -> tuple[str, int]:
-    """Copy ``source`` to ``target`` in one pass, hashing on the way: (digest, size)."""
-    digest, size = hashlib.sha256(), 0
+def copy_hashing(source: Readable, target: BinaryIO, like: str | None = None) -> tuple[str, int]:
+    """Copy ``source`` to ``target`` in one pass, hashing on the way: (digest, size); the
+    digest is made the way ``like`` was (default: BLAKE3)."""
+    digest, size = ContentHash(like), 0
     view = memoryview(bytearray(CHUNK))
     while n := source.readinto(view):
         digest.update(view[:n])
         target.write(view[:n])
         size += n
-    return digest.hexdigest(), size
+    return digest.name(), size
 
 
 class _FileWriter:
-    def __init__(self, store: FilesystemBlobStore) -> None:
+    def __init__(self, store: FilesystemBlobStore, like: str | None = None) -> None:
         self.store = store
-        self.path = store.tmp / f"upload-{os.getpid()}-{threading.get_ident()}-{next(_names)}"
+        # A string, not a Path: an upload of 10,000 small files makes 10,000 of these.
+        self.path = f"{store.tmp}/upload-{os.getpid()}-{threading.get_ident()}-{next(_names)}"
         # Created read-only (this descriptor may still write): no chmod before adopting.
         flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL
         try:
             self.fd = os.open(self.path, flags, 0o444)
         except FileNotFoundError:  # someone removed the folder under us: make it again
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            os.makedirs(os.path.dirname(self.path), exist_ok=True)
             self.fd = os.open(self.path, flags, 0o444)
-        self.hash = hashlib.sha256()
+        self.hash = ContentHash(like)
         self.size = 0
 
     def write(self, data: Data) -> None:
@@ -156,12 +169,15 @@ class _FileWriter:
             view = view[os.write(self.fd, view):]
         self.size += len(data)
 
+    def digest(self) -> str:
+        return self.hash.name()
+
     def commit(self, digest: str | None = None) -> Blob:
         os.close(self.fd)
-        actual = self.hash.hexdigest()
+        actual = self.hash.name()
         digest = actual if digest is None else digest
         if actual != check_digest(digest):
-            self.path.unlink(missing_ok=True)
+            _unlink(self.path)
             raise ValidationError(f"blob {digest[:12]}: the content sent hashes to "
                                   f"{actual[:12]} (corrupted in transit, or sent under the "
                                   "wrong name); nothing was stored")
@@ -170,7 +186,14 @@ class _FileWriter:
 
     def abort(self) -> None:
         os.close(self.fd)
-        self.path.unlink(missing_ok=True)
+        _unlink(self.path)
+
+
+def _unlink(path: str) -> None:
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
 
 
 def fetch_verified(source: Any, digest: str, dest: Path, where: str) -> Blob:
@@ -179,7 +202,7 @@ def fetch_verified(source: Any, digest: str, dest: Path, where: str) -> Blob:
     fd, name = tempfile.mkstemp(dir=dest.parent, prefix=".fetch-")
     try:
         with os.fdopen(fd, "wb") as out:
-            actual, size = copy_hashing(source, out)
+            actual, size = copy_hashing(source, out, digest)
         if actual != digest:
             raise corrupt(digest, where)
         os.replace(name, dest)
@@ -225,7 +248,7 @@ class VerifiedFiles:
         st = path.stat()
         if self.known(digest, st):
             return True
-        if sha256_file(path) != digest:
+        if file_digest(path, digest) != digest:
             return False
         self.remember(digest, st)
         return True
@@ -255,26 +278,28 @@ class FilesystemBlobStore:
 
     def path(self, digest: str) -> Path:
         check_digest(digest)
-        return self.root / digest[:2] / digest
+        return self.root / hex_part(digest)[:2] / digest
 
     def sizes(self, digests: Iterable[str]) -> dict[str, int]:
         root, out = str(self.root), {}
         for digest in digests:
+            check_digest(digest)
             try:  # os.stat on a string: this runs for every file of every push
-                out[digest] = os.stat(f"{root}/{digest[:2]}/{check_digest(digest)}").st_size
+                out[digest] = os.stat(f"{root}/{hex_part(digest)[:2]}/{digest}").st_size
             except FileNotFoundError:
                 continue
         return out
 
-    def adopt(self, tmp: Path, digest: str) -> None:
+    def adopt(self, tmp: str | Path, digest: str) -> None:
         """Move a complete, verified, read-only file into place as ``digest``. If that content is
         stored already, the same bytes replace it: no check first, which saves a ``stat``
         per blob on every upload."""
-        target = self.path(digest)
+        shard = f"{self.root}/{hex_part(check_digest(digest))[:2]}"
+        target = f"{shard}/{digest}"
         try:
             os.replace(tmp, target)
         except FileNotFoundError:  # the first blob of its shard
-            target.parent.mkdir(exist_ok=True)
+            os.makedirs(shard, exist_ok=True)
             os.replace(tmp, target)
         self.verified.remember(digest, os.stat(target))
 
@@ -295,8 +320,8 @@ class FilesystemBlobStore:
             raise
         return Blob(digest, size)
 
-    def writer(self) -> BlobWriter:
-        return _FileWriter(self)
+    def writer(self, like: str | None = None) -> BlobWriter:
+        return _FileWriter(self, like)
 
     def local_path(self, digest: str) -> Path | None:
         path = self.path(digest)
@@ -310,7 +335,7 @@ class FilesystemBlobStore:
 
     def verify(self, digest: str, where: str) -> None:
         path = self._existing(digest, where)
-        if sha256_file(path) != digest:
+        if file_digest(path, digest) != digest:
             raise corrupt(digest, where)
         self.verified.remember(digest, path.stat())
 
@@ -322,7 +347,7 @@ class FilesystemBlobStore:
         except FileNotFoundError:
             raise missing_blob(digest, where) from None
         if not self.verified.known(digest, st):
-            if hashlib.sha256(data).hexdigest() != digest:
+            if content_digest(data, digest) != digest:
                 raise corrupt(digest, where)
             self.verified.remember(digest, st)
         return data
@@ -334,7 +359,7 @@ class FilesystemBlobStore:
     def digests(self) -> Iterator[str]:
         """Every stored blob (for maintenance and tests)."""
         for shard in sorted(self.root.glob("[0-9a-f][0-9a-f]")):
-            yield from sorted(p.name for p in shard.iterdir() if _DIGEST_RE.match(p.name))
+            yield from sorted(p.name for p in shard.iterdir() if DIGEST_RE.match(p.name))
 
 
 def blob_store_from_env(datasets_root: Path) -> BlobStore:

@@ -3,10 +3,11 @@
 Push, as ``brass dataset push`` does it (resumable: every blob is stored as it arrives, so
 a push that is interrupted and run again uploads only what is still missing):
 
-1. ``POST /v1/datasets/{ns}/{name}/blobs/missing`` ``{"blobs": [sha256, ...]}`` answers
-   ``{"missing": [...]}``, the blobs the object store lacks;
-2. ``POST /v1/blobs`` with a tar whose members are named by their SHA-256 (small files, in
-   batches) or ``PUT /v1/blobs/{sha256}`` with the raw content (large ones); each blob is
+1. ``POST /v1/datasets/{ns}/{name}/blobs/missing`` ``{"blobs": [digest, ...]}`` answers
+   ``{"missing": [...]}``, the blobs the object store lacks (a digest names its content:
+   ``b3-`` and its BLAKE3 hash, or its SHA-256 for blobs made before, ``brass._digest``);
+2. ``POST /v1/blobs`` with a tar whose members are named by their digests (small files, in
+   batches) or ``PUT /v1/blobs/{digest}`` with the raw content (large ones); each blob is
    checked against its name before it is stored;
 3. ``POST /v1/datasets/{ns}/{name}/versions`` ``{"files": {path: {"blob", "size"}},
    "message", "public"}`` creates the version.
@@ -26,7 +27,7 @@ import tarfile
 import tempfile
 from collections import OrderedDict
 from pathlib import Path, PurePosixPath
-from typing import IO, Any
+from typing import IO, Any, Literal
 
 from fastapi import APIRouter, Request, Response
 from fastapi.responses import FileResponse, JSONResponse
@@ -44,6 +45,7 @@ from .blobs import BlobStore, Data, check_digest, missing, put_chunks
 from .dataset_access import DatasetAccess, NamespaceOwners
 from .datasets import DatasetVersion, FileEntry, FilesystemDatasetStore, diff_versions
 from .identity import Action, Identity, authorize
+from .local_transfer import Grant
 
 BATCH_LIMIT = 256 * 1024 * 1024          # one tar of blobs, either way
 BLOB_LIMIT = 64 * 1024 * 1024 * 1024     # one blob
@@ -54,6 +56,12 @@ INLINE_FILE_BYTES = 64 * 1024 * 1024     # files served from memory when not on 
 
 class BlobList(BaseModel):
     blobs: list[str] = Field(max_length=200_000)
+
+
+class LocalTicketRequest(BaseModel):
+    mode: Literal["push", "pull"]
+    version: int | None = Field(default=None, description="pull: the version (default: "
+                                "latest)")
 
 
 class ManifestFile(BaseModel):
@@ -118,7 +126,7 @@ async def _spool(request: Request, limit: int) -> IO[bytes]:
 
 
 def _store_tar(blobs: BlobStore, body: bytes) -> dict[str, int]:
-    """Store each member of a tar of blobs named by their SHA-256, each checked against its
+    """Store each member of a tar of blobs named by their digests, each checked against its
     name. Member data is sliced out of the body, not copied."""
     stored, size = 0, 0
     try:
@@ -239,7 +247,7 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
         check_digest(digest)
         if digest in store.blobs.sizes([digest]):
             return {"stored": 0, "skipped": 1}
-        writer, size = store.blobs.writer(), 0
+        writer, size = store.blobs.writer(digest), 0
         try:
             async for chunk in request.stream():
                 size += len(chunk)
@@ -252,7 +260,26 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
         blob = await run_in_threadpool(writer.commit, digest)
         return {"stored": 1, "skipped": 0, "bytes": blob.size}
 
-    @router.post("/v1/blobs", summary="Upload a tar of blobs named by SHA-256 (push, step 2)")
+    @router.post("/v1/datasets/{ns}/{name}/local",
+                 summary="A ticket for this gateway's same-host transfer socket")
+    async def local_ticket(ns: str, name: str, body: LocalTicketRequest,
+                           request: Request) -> dict[str, Any]:
+        """For a client on the gateway's own machine: push or pull by passing file
+        descriptors over a Unix socket instead of sending the bytes (``brass
+        ._local_transfer``). The access checks are those of the HTTP push and pull."""
+        if body.mode == "push":
+            identity = await access(request).write(await who(request),
+                                                   str(_ref(ns, name)), claim=True)
+            authorize(identity, Action.DATASET_WRITE, "blobs")
+            grant = Grant(identity.name, "push", f"{ns}/{name}", blob_limit=BLOB_LIMIT)
+        else:
+            ref = _ref(ns, name, None if body.version is None else str(body.version))
+            identity = await access(request).read(await who(request), str(ref))
+            found = store.resolve(ref)
+            grant = Grant(identity.name, "pull", found.qualified_name, version=found.version)
+        return await run_in_threadpool(gateway(request).transfer_server.grant, grant)
+
+    @router.post("/v1/blobs", summary="Upload a tar of blobs named by their digests (push, step 2)")
     async def put_blobs(request: Request) -> dict[str, Any]:
         authorize(await who(request), Action.DATASET_WRITE, "blobs")
         body = await read_body(request, BATCH_LIMIT)  # bounded: send batches in parts

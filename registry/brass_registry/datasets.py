@@ -15,7 +15,6 @@ loser's base fails with 409 and commits nothing.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import random
@@ -25,14 +24,15 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 from typing import Any, Protocol
 
+from brass._digest import ContentHash
 from brass._exceptions import BadRequest, Conflict, NotFound, ValidationError
 from brass._references import LATEST, DatasetRef
 from brass._resources import Change, ChangeKind, clean_path, dataset_tree
 
-from .blobs import CHUNK, BlobStore, FilesystemBlobStore, blob_store_from_env, corrupt, missing
+from .blobs import CHUNK, BlobStore, FilesystemBlobStore, blob_store_from_env, corrupt
 from .deferred import pending
 
 MAX_COMMIT_ATTEMPTS = 200
@@ -41,7 +41,7 @@ CACHED_FILE_ENTRIES = 500_000  # versions are immutable: parsed manifests are ke
 
 @dataclass(frozen=True)
 class FileEntry:
-    blob: str  # sha256 hex of the content: the blob's name in the object store
+    blob: str  # the content's digest (brass._digest): the blob's name in the object store
     size: int
 
 
@@ -135,10 +135,10 @@ def upload_path(path: str) -> str:
     if path.startswith("/"):
         raise ValidationError(f"dataset path {path!r} is absolute; paths are relative to the "
                               "dataset root")
-    parts = PurePosixPath(path).parts
+    parts = path.split("/")  # string work: this runs for every file of every push
     if ".." in parts:
         raise ValidationError(f"dataset path {path!r} leaves the dataset root ('..')")
-    if "/".join(parts) != path or "." in parts:
+    if "" in parts or "." in parts:
         raise ValidationError(f"dataset path {path!r} is not normalized; send "
                               f"{clean_path(path)!r}")
     return path
@@ -328,12 +328,13 @@ class FilesystemDatasetStore:
         """A new version holding exactly ``files``, whose blobs must be stored already
         (a push uploads them first); whatever the head was, this becomes the head."""
         checked = {upload_path(p): e for p, e in files.items()}
-        absent = missing(self.blobs, (e.blob for e in checked.values()))
+        wanted = list(dict.fromkeys(e.blob for e in checked.values()))
+        sizes = self.blobs.sizes(wanted)  # one look per blob, at what is stored and its size
+        absent = [d for d in wanted if d not in sizes]
         if absent:
             raise ValidationError(f"dataset {qualified_name}: {len(absent)} blob(s) are not in "
                                   f"the object store, e.g. {absent[:5]}; upload them first "
-                                  "(PUT /v1/blobs/{sha256})", missing=absent[:1000])
-        sizes = self.blobs.sizes({e.blob for e in checked.values()})
+                                  "(PUT /v1/blobs/{digest})", missing=absent[:1000])
         wrong = sorted(p for p, e in checked.items() if sizes[e.blob] != e.size)
         if wrong:
             raise ValidationError(f"dataset {qualified_name}: the sizes given for {wrong[:5]} "
@@ -385,12 +386,12 @@ class FilesystemDatasetStore:
         if local is None:
             yield self.blobs.read(digest, where)
             return
-        hashed = hashlib.sha256()
+        hashed = ContentHash(digest)
         with open(local, "rb") as f:
             while chunk := f.read(CHUNK):
                 hashed.update(chunk)
                 yield chunk
-        if hashed.hexdigest() != digest:
+        if hashed.name() != digest:
             raise corrupt(digest, where)
 
     def _appended(self, current: FileEntry | None, extra: Path, path: str) -> FileEntry:
@@ -419,12 +420,17 @@ class FilesystemDatasetStore:
             files = build(head)
             if self.before_swap is not None:
                 self.before_swap()
-            record = {"files": {p: vars(e) for p, e in sorted(files.items())}, "parent": head,
-                      "created": time.time(), "message": message, "author": author,
+            ordered, created = dict(sorted(files.items())), time.time()
+            record = {"files": {p: vars(e) for p, e in ordered.items()}, "parent": head,
+                      "created": created, "message": message, "author": author,
                       "rebased": attempt}
             version = (head or 0) + 1
             if self._create_record(folder, version, record):
-                return self._load(qualified_name, version)
+                namespace, name = qualified_name.split("/")
+                made = DatasetVersion(namespace, name, version, ordered, head, created,
+                                      message, author, attempt)
+                self._remember((qualified_name, version), made)  # not read back from disk
+                return made
             time.sleep(random.uniform(0, min(0.05, 0.0005 * 2 ** attempt)))
         raise Conflict(f"dataset {qualified_name}: other writers moved the head "
                        f"{MAX_COMMIT_ATTEMPTS} times while this change was being committed; "
@@ -439,7 +445,7 @@ class FilesystemDatasetStore:
         os.fchmod(fd, RECORD_MODE)
         try:
             with os.fdopen(fd, "w") as out:
-                json.dump(record, out)
+                out.write(json.dumps(record))  # dumps: the C encoder (dump's is Python)
             os.link(tmp, versions / f"{version:08d}.json")
         except FileExistsError:
             return False

@@ -18,6 +18,7 @@ from brass._manifest import RuntimeKind, ServiceManifest
 
 from .acl import RedisAcl
 from .blobs import BLOB_STORE_ENV
+from .processes import die_with_parent
 from .worker_user import (
     FolderHandles,
     WorkerAccount,
@@ -70,16 +71,6 @@ class Runtime(Protocol):
 def remote_blob_store() -> bool:
     """Whether the object store is across the network (S3), which workers must reach."""
     return os.environ.get(BLOB_STORE_ENV, "").strip().startswith("s3://")
-
-
-def die_with_parent() -> None:
-    """Linux: the replica gets SIGTERM if the process that started it dies, even by
-    SIGKILL, so no worker outlives its platform."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        pr_set_pdeathsig = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
 class ProcessRuntime:

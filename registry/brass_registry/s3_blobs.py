@@ -9,7 +9,6 @@ development machines; MinIO, Ceph and AWS speak the same API.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 from collections.abc import Iterable
@@ -17,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from brass._digest import ContentHash, content_digest, file_digest
 from brass._exceptions import BrassError, ValidationError
 
 from .blobs import (
@@ -28,7 +28,6 @@ from .blobs import (
     corrupt,
     fetch_verified,
     missing_blob,
-    sha256_file,
 )
 
 LOOKUP_THREADS = 16
@@ -50,10 +49,10 @@ def _is_absent(exc: Exception) -> bool:
 
 
 class _S3Writer:
-    def __init__(self, store: S3BlobStore) -> None:
+    def __init__(self, store: S3BlobStore, like: str | None = None) -> None:
         self.store = store
         self.file = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)  # noqa: SIM115
-        self.hash = hashlib.sha256()
+        self.hash = ContentHash(like)
         self.size = 0
 
     def write(self, data: Data) -> None:
@@ -61,8 +60,11 @@ class _S3Writer:
         self.file.write(data)
         self.size += len(data)
 
+    def digest(self) -> str:
+        return self.hash.name()
+
     def commit(self, digest: str | None = None) -> Blob:
-        actual = self.hash.hexdigest()
+        actual = self.hash.name()
         digest = actual if digest is None else digest
         if actual != check_digest(digest):
             self.abort()
@@ -115,14 +117,14 @@ class S3BlobStore:
         return {d: s for d, s in zip(wanted, found) if s is not None}
 
     def put_file(self, path: Path) -> Blob:
-        digest = sha256_file(path)
+        digest = file_digest(path)
         size = os.path.getsize(path)
         if digest not in self.sizes([digest]):
             self.client.upload_file(str(path), self.bucket, self.key(digest))
         return Blob(digest, size)
 
-    def writer(self) -> BlobWriter:
-        return _S3Writer(self)
+    def writer(self, like: str | None = None) -> BlobWriter:
+        return _S3Writer(self, like)
 
     def local_path(self, digest: str) -> Path | None:
         return None
@@ -137,15 +139,15 @@ class S3BlobStore:
 
     def read(self, digest: str, where: str) -> bytes:
         data = bytes(self._body(digest, where).read())
-        if hashlib.sha256(data).hexdigest() != digest:
+        if content_digest(data, digest) != digest:
             raise corrupt(digest, where)
         return data
 
     def verify(self, digest: str, where: str) -> None:
-        body, hashed = self._body(digest, where), hashlib.sha256()
+        body, hashed = self._body(digest, where), ContentHash(digest)
         while chunk := body.read(CHUNK):
             hashed.update(chunk)
-        if hashed.hexdigest() != digest:
+        if hashed.name() != digest:
             raise corrupt(digest, where)
 
     def fetch(self, digest: str, dest: Path, where: str) -> Blob:

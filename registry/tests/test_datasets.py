@@ -227,7 +227,7 @@ def test_corrupt_blob_is_detected_and_not_served(store, tmp_path):
     blob = store.blob_path(version.files["x.txt"].blob)
     os.chmod(blob, 0o644)
     blob.write_text("evil")
-    with pytest.raises(InternalError, match=r"file 'x.txt' of lab/c@1: blob \w+ is corrupt"):
+    with pytest.raises(InternalError, match=r"file 'x.txt' of lab/c@1: blob [\w-]+ is corrupt"):
         LocalMaterializer(store.blobs, tmp_path / "cache").materialize(version)
     with pytest.raises(InternalError, match="corrupt"):
         store.blobs.read(version.files["x.txt"].blob, "x.txt")

@@ -8,12 +8,17 @@ version is created from the manifest last. Every blob is stored on arrival, so a
 was interrupted uploads only what is still missing when it is run again. Pull fetches the
 manifest and then only the blobs whose files are not in the target folder yet, checking
 each against its hash. Progress bars go to stderr.
+
+On the gateway's own machine both go through its transfer socket instead
+(``_local_transfer``): file descriptors are passed, not bytes, so the gateway reads the
+files once to hash and store them, and a pull is copied inside the kernel.
+``--transfer http`` (or ``BRASS_TRANSFER=http``) keeps to HTTP.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
+import contextlib
 import json
 import os
 import shutil
@@ -29,23 +34,25 @@ from urllib.parse import quote
 
 from ._bulk import bulk_connection
 from ._client import Client, _error_of
-from ._digest import CHUNK, sha256_file
+from ._digest import CHUNK, ContentHash, content_digest, file_digest
 from ._exceptions import InternalError, ValidationError
+from ._local_transfer import MAX_FDS, MODES, TRANSFER_ENV, LocalTransfer, mode_from_env
 from ._references import DatasetRef
-from ._resources import clean_path, dataset_tree
+from ._resources import clean_path, scan_tree
 from ._tar import Data, TarFormatError, tar_members, tar_parts
 
 BATCH_BYTES = 16 * 1024 * 1024   # a tar of small blobs, either way
 BATCH_FILES = 1000
 LARGE_FILE = 16 * 1024 * 1024    # sent or fetched alone, streamed
 MISSING_QUERY = 10_000           # digests per "which are missing?" request
+LOCAL_BATCH_BYTES = 64 * 1024 * 1024  # files per message over the transfer socket
 THREADS = 2
 T = TypeVar("T")
 
 
 @dataclass(frozen=True)
 class LocalFile:
-    path: Path
+    path: str  # a string: a push or pull of 10,000 files makes 10,000 of these
     digest: str
     size: int
 
@@ -89,9 +96,12 @@ def human(size: float) -> str:
     return f"{size:.1f} GB"
 
 
-def _batches(items: list[LocalFile]) -> list[list[LocalFile]]:
-    """Files grouped into tars of at most BATCH_BYTES / BATCH_FILES each (a large file
-    makes a group of its own)."""
+def _batches(items: list[LocalFile], max_bytes: int | None = None,
+             max_files: int | None = None) -> list[list[LocalFile]]:
+    """Files grouped into tars of at most ``max_bytes`` / ``max_files`` each (default:
+    BATCH_BYTES / BATCH_FILES; a large file makes a group of its own)."""
+    max_bytes = BATCH_BYTES if max_bytes is None else max_bytes
+    max_files = BATCH_FILES if max_files is None else max_files
     out: list[list[LocalFile]] = []
     current: list[LocalFile] = []
     size = 0
@@ -99,7 +109,7 @@ def _batches(items: list[LocalFile]) -> list[list[LocalFile]]:
         if item.size > LARGE_FILE:
             out.append([item])
             continue
-        if current and (size + item.size > BATCH_BYTES or len(current) >= BATCH_FILES):
+        if current and (size + item.size > max_bytes or len(current) >= max_files):
             out.append(current)
             current, size = [], 0
         current.append(item)
@@ -107,7 +117,17 @@ def _batches(items: list[LocalFile]) -> list[list[LocalFile]]:
     return out + ([current] if current else [])
 
 
-def _write_file(path: Path, data: memoryview) -> None:
+def _holds(path: str, digest: str, size: int) -> bool:
+    """Whether the file at ``path`` holds the blob already (a pull keeps it then)."""
+    try:
+        if os.stat(path).st_size != size:
+            return False
+    except (FileNotFoundError, NotADirectoryError):
+        return False
+    return os.path.isfile(path) and file_digest(path, digest) == digest
+
+
+def _write_file(path: str, data: memoryview) -> None:
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     try:
         while data:
@@ -116,18 +136,18 @@ def _write_file(path: Path, data: memoryview) -> None:
         os.close(fd)
 
 
-def _file_chunks(path: Path) -> Iterator[bytes]:
+def _file_chunks(path: str | Path) -> Iterator[bytes]:
     with open(path, "rb") as f:
         while chunk := f.read(CHUNK):
             yield chunk
 
 
-def _target(root: Path, rel: str) -> Path:
+def _target(root: str, rel: str) -> str:
     """Where a dataset path lands under ``root``; a path that would leave it is refused."""
-    clean = clean_path(rel, "dataset path")
-    if not clean or clean != rel:
+    parts = rel.split("/") if isinstance(rel, str) else [""]
+    if "\x00" in rel or any(p in ("", ".", "..") for p in parts):
         raise ValidationError(f"the server sent a dataset path {rel!r} that is not clean")
-    return root / clean
+    return f"{root}/{rel}"
 
 
 def _write_verified(chunks: Iterator[bytes], digest: str, dest: Path, where: str) -> int:
@@ -135,7 +155,7 @@ def _write_verified(chunks: Iterator[bytes], digest: str, dest: Path, where: str
     the file appears complete or not at all."""
     tmp = dest.with_name(f".{dest.name}.{digest[:16]}.brass-pull")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    hashed, size = hashlib.sha256(), 0
+    hashed, size = ContentHash(digest), 0
     try:
         try:
             for chunk in chunks:
@@ -146,7 +166,7 @@ def _write_verified(chunks: Iterator[bytes], digest: str, dest: Path, where: str
                 size += len(chunk)
         finally:
             os.close(fd)
-        if hashed.hexdigest() != digest:
+        if hashed.name() != digest:
             raise InternalError(f"{where}: the content received does not match its hash "
                                 f"{digest[:12]}; nothing was written")
         os.replace(tmp, dest)
@@ -176,10 +196,21 @@ def _run_all(tasks: list[Callable[[], T]], on_done: Callable[[T], None]) -> None
 class DatasetTransfer:
     """Push and pull over one ``Client``."""
 
-    def __init__(self, client: Client, progress: bool = True) -> None:
+    def __init__(self, client: Client, progress: bool = True,
+                 transfer: str | None = None) -> None:
         self.client = client
         self.progress = progress
+        self.mode = mode_from_env(transfer)
         self.bulk = bulk_connection(client)
+        self.local: LocalTransfer | None = None
+
+    def _open_local(self, ref: DatasetRef, mode: str, version: int | None = None) -> bool:
+        """Use the gateway's transfer socket for this push or pull, if it can be."""
+        if self.mode == "http" or self.bulk is None:
+            return False
+        self.local = LocalTransfer.offer(self.client, ref.namespace, ref.name, mode, version,
+                                         required=self.mode == "local")
+        return self.local is not None
 
     def _bulk(self, method: str, path: str, parts: list[Data] | None = None,
               json_body: Any = None, content_type: str = "application/x-tar") -> Any:
@@ -196,6 +227,9 @@ class DatasetTransfer:
     def close(self) -> None:
         if self.bulk is not None:
             self.bulk.close()
+        if self.local is not None:
+            self.local.close()
+            self.local = None
 
     def _bar(self, total: int, desc: str) -> Any:
         from tqdm import tqdm
@@ -227,8 +261,8 @@ class DatasetTransfer:
         if ref.qualified_name != name:
             raise ValidationError(f"push to {name!r}: name the dataset without a version "
                                   "(a push always makes a new one)")
-        tree = dataset_tree(Path(directory))
-        items = [LocalFile(path, "", path.stat().st_size) for path in tree.values()]
+        tree = scan_tree(Path(directory))
+        items = [LocalFile(path, "", size) for path, size in tree.values()]
         by_path = {item.path: rel for rel, item in zip(tree, items)}
         files: dict[str, LocalFile] = {}
         report = PushReport(ref.qualified_name, 0, len(items), sum(i.size for i in items),
@@ -241,8 +275,14 @@ class DatasetTransfer:
                 bar.update(sum(f.size for f in group.files))
                 if on_batch is not None:
                     on_batch(group.uploaded_bytes)
+            tasks: list[Callable[[], _Pushed]]
             try:
-                _run_all([partial(self._push_group, ref, g) for g in _batches(items)], landed)
+                if self._open_local(ref, "push"):
+                    tasks = [partial(self._put_local, g)
+                             for g in _batches(items, LOCAL_BATCH_BYTES, MAX_FDS)]
+                else:
+                    tasks = [partial(self._push_group, ref, g) for g in _batches(items)]
+                _run_all(tasks, landed)
             finally:
                 self.close()
         body: dict[str, Any] = {"files": {p: {"blob": files[p].digest, "size": files[p].size}
@@ -258,15 +298,15 @@ class DatasetTransfer:
 
     def _push_group(self, ref: DatasetRef, group: list[LocalFile]) -> _Pushed:
         if len(group) == 1 and group[0].size > LARGE_FILE:  # streamed, never all in memory
-            large = LocalFile(group[0].path, sha256_file(group[0].path), group[0].size)
+            large = LocalFile(group[0].path, file_digest(group[0].path), group[0].size)
             if not self.missing(ref, [large.digest]):
                 return _Pushed([large], 0, 0)
             self.client._send("PUT", f"/v1/blobs/{large.digest}",
                               content=_file_chunks(large.path),
                               headers={"content-type": "application/octet-stream"})
             return _Pushed([large], 1, large.size)
-        contents = {f.path: f.path.read_bytes() for f in group}  # read once: hash, then send
-        hashed = [LocalFile(f.path, hashlib.sha256(contents[f.path]).hexdigest(),
+        contents = {f.path: Path(f.path).read_bytes() for f in group}  # read once
+        hashed = [LocalFile(f.path, content_digest(contents[f.path]),
                             len(contents[f.path])) for f in group]
         unique = {f.digest: f for f in hashed}
         absent = [unique[d] for d in self.missing(ref, list(unique))]
@@ -275,6 +315,13 @@ class DatasetTransfer:
                        tar_parts([(f.digest, contents[f.path]) for f in absent]))
         return _Pushed(hashed, len(absent), sum(f.size for f in absent))
 
+    def _put_local(self, group: list[LocalFile]) -> _Pushed:
+        assert self.local is not None
+        stored = self.local.put([f.path for f in group])
+        files = [LocalFile(f.path, digest, size) for f, (digest, size, _) in zip(group, stored)]
+        new = [f for f, (_, _, fresh) in zip(files, stored) if fresh]
+        return _Pushed(files, len(new), sum(f.size for f in new))
+
     # -- pull
     def pull(self, name: str, directory: Path) -> PullReport:
         """Make ``directory`` hold the files of ``name`` (ns/name[@version]); files already
@@ -282,24 +329,27 @@ class DatasetTransfer:
         ref = DatasetRef.parse(name)
         manifest = self.client.get_json(
             f"/v1/datasets/{ref.namespace}/{ref.name}/{ref.selector}")
-        root = Path(directory)
-        root.mkdir(parents=True, exist_ok=True)
+        Path(directory).mkdir(parents=True, exist_ok=True)
+        root = os.fspath(directory)
         base = f"/v1/datasets/{ref.namespace}/{ref.name}/{manifest['version']}"
         files: dict[str, dict[str, Any]] = manifest["files"]
-        wanted: dict[str, list[Path]] = {}
+        wanted: dict[str, list[str]] = {}
         sizes: dict[str, int] = {}
         for rel, entry in files.items():
             target = _target(root, rel)
-            if not (target.is_file() and target.stat().st_size == entry["size"]
-                    and sha256_file(target) == entry["blob"]):
+            if not _holds(target, entry["blob"], entry["size"]):
                 wanted.setdefault(entry["blob"], []).append(target)
                 sizes[entry["blob"]] = entry["size"]
-        for folder in {p.parent for paths in wanted.values() for p in paths}:
-            folder.mkdir(parents=True, exist_ok=True)
+        for folder in {os.path.dirname(p) for paths in wanted.values() for p in paths}:
+            os.makedirs(folder, exist_ok=True)
         needed = [LocalFile(paths[0], d, sizes[d]) for d, paths in wanted.items()]
-        tasks: list[Callable[[], int]] = [
-            partial(self._fetch_one, base, root, b[0]) if b[0].size > LARGE_FILE
-            else partial(self._fetch_batch, base, b) for b in _batches(needed)]
+        tasks: list[Callable[[], int]]
+        if needed and self._open_local(ref, "pull", manifest["version"]):
+            tasks = [partial(self._get_local, b)
+                     for b in _batches(needed, LOCAL_BATCH_BYTES, MAX_FDS)]
+        else:
+            tasks = [partial(self._fetch_one, base, root, b[0]) if b[0].size > LARGE_FILE
+                     else partial(self._fetch_batch, base, b) for b in _batches(needed)]
         with self._bar(sum(sizes.values()), "pulling") as bar:
             try:
                 _run_all(tasks, bar.update)
@@ -313,6 +363,23 @@ class DatasetTransfer:
                           sum(e["size"] for e in files.values()), len(needed),
                           sum(sizes.values()), skipped)
 
+    def _get_local(self, batch: list[LocalFile]) -> int:
+        """Files written by the gateway from verified blobs; on an error none of the batch
+        is left behind."""
+        assert self.local is not None
+        try:
+            written = self.local.get([f.digest for f in batch], [f.path for f in batch])
+            short = [f for f, n in zip(batch, written) if n != f.size]
+            if short or len(written) != len(batch):
+                raise InternalError(f"pull: {short[0].path if short else 'a file'} arrived "
+                                    "with a size other than its manifest's")
+        except BaseException:
+            for f in batch:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(f.path)
+            raise
+        return sum(f.size for f in batch)
+
     def _fetch_batch(self, base: str, batch: list[LocalFile]) -> int:
         body = self._bulk("POST", f"{base}/blobs", json_body={"blobs": [f.digest for f in batch]})
         targets = {f.digest: f.path for f in batch}
@@ -324,7 +391,7 @@ class DatasetTransfer:
             if name not in targets:
                 raise InternalError(f"pull: the server sent {name!r}, which was not asked "
                                     "for")
-            if hashlib.sha256(data).hexdigest() != name:
+            if content_digest(data, name) != name:
                 raise InternalError(f"pull: blob {name[:12]} arrived corrupt; nothing of it "
                                     "was written")
             # Checked before it is written: no temporary file is needed (a pull cut short
@@ -334,13 +401,13 @@ class DatasetTransfer:
             raise InternalError(f"pull: the server left out {len(targets)} blob(s)")
         return sum(f.size for f in batch)
 
-    def _fetch_one(self, base: str, root: Path, item: LocalFile) -> int:
-        rel = item.path.relative_to(root).as_posix()
+    def _fetch_one(self, base: str, root: str, item: LocalFile) -> int:
+        rel = os.path.relpath(item.path, root).replace(os.sep, "/")
         with self.client.http.stream("GET", f"{base}/files/{quote(rel)}") as response:
             if response.status_code >= 400:
                 response.read()
                 raise _error_of(response)
-            return _write_verified(response.iter_bytes(CHUNK), item.digest, item.path,
+            return _write_verified(response.iter_bytes(CHUNK), item.digest, Path(item.path),
                                    f"file {rel!r}")
 
 
@@ -351,7 +418,7 @@ def _client(args: argparse.Namespace) -> Client:
 
 def cmd_push(args: argparse.Namespace) -> int:
     with _client(args) as client:
-        report = DatasetTransfer(client, not args.quiet).push(
+        report = DatasetTransfer(client, not args.quiet, args.transfer).push(
             Path(args.directory), args.dataset, args.message,
             False if args.private else None)
         if args.tag:
@@ -364,8 +431,8 @@ def cmd_push(args: argparse.Namespace) -> int:
 
 def cmd_pull(args: argparse.Namespace) -> int:
     with _client(args) as client:
-        report = DatasetTransfer(client, not args.quiet).pull(args.dataset,
-                                                              Path(args.directory))
+        report = DatasetTransfer(client, not args.quiet, args.transfer).pull(
+            args.dataset, Path(args.directory))
     print(f"{report.dataset}@{report.version} -> {args.directory}: {report.files} files, "
           f"{human(report.bytes)}; downloaded {report.downloaded_blobs} blobs "
           f"({human(report.downloaded_bytes)}), {report.skipped_files} files already there")
@@ -446,6 +513,13 @@ def cmd_tag(args: argparse.Namespace) -> int:
     return 0
 
 
+def _transfer_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--transfer", choices=MODES, default=None,
+                        help="how the bytes travel: 'local' passes file descriptors to a "
+                             "gateway on this machine, 'http' sends them; 'auto' (the "
+                             f"default, or ${TRANSFER_ENV}) is local when it can be")
+
+
 def add_dataset_parser(sub: Any) -> None:
     """``brass dataset ...`` on the ``brass`` command's subparsers."""
     dataset = sub.add_parser("dataset", help="push, pull and inspect datasets")
@@ -459,12 +533,14 @@ def add_dataset_parser(sub: Any) -> None:
     push.add_argument("--private", action="store_true",
                       help="only the namespace's owners may read it (new datasets)")
     push.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    _transfer_option(push)
     push.set_defaults(func=cmd_push)
 
     pull = verbs.add_parser("pull", help="download a version into a folder (resumable)")
     pull.add_argument("dataset", metavar="NS/NAME[@VERSION]")
     pull.add_argument("directory")
     pull.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    _transfer_option(pull)
     pull.set_defaults(func=cmd_pull)
 
     ls = verbs.add_parser("ls", help="list datasets, or the files of a version")

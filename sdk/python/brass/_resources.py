@@ -33,33 +33,48 @@ def clean_path(path: str, where: str = "path") -> str:
 
 def dataset_tree(directory: Path) -> dict[str, Path]:
     """The files under ``directory`` as dataset path -> local file, in path order (what a
-    push uploads). Symlinks that stay inside the tree are followed and stored as the files
-    they point to; one that leaves the tree is refused, so a push never shares more than
-    the folder the user named."""
-    root = Path(directory)
-    if not root.is_dir():
-        raise NotFound(f"directory {str(directory)!r} does not exist")
-    real_root = root.resolve()
-    files: dict[str, Path] = {}
-    for current, dirs, names in os.walk(root, followlinks=True):
-        here = Path(current)
-        real = here.resolve()
-        if not real.is_relative_to(real_root):
-            raise ValidationError(f"{str(here)!r} is a symlink that leaves {str(root)!r}; "
-                                  "copy what it points to into the tree to push it")
-        if real in {(root / up).resolve() for up in here.relative_to(root).parents}:
-            dirs.clear()  # a symlink loop back to a folder above: walked already
-            continue
-        dirs.sort()
-        for name in names:
-            path = here / name
-            if path.is_symlink() and not path.resolve().is_relative_to(real_root):
-                raise ValidationError(f"{str(path)!r} is a symlink that leaves {str(root)!r};"
-                                      " copy what it points to into the tree to push it")
-            if not path.is_file():
-                raise ValidationError(f"{str(path)!r} is not a regular file (a broken "
-                                      "symlink, a socket or a device); remove it to push")
-            files[path.relative_to(root).as_posix()] = path
+    push uploads); see ``scan_tree``."""
+    return {rel: Path(path) for rel, (path, _) in scan_tree(directory).items()}
+
+
+def scan_tree(directory: Path) -> dict[str, tuple[str, int]]:
+    """The files under ``directory`` as dataset path -> (local file, size), in path order.
+    Symlinks that stay inside the tree are followed and stored as the files they point
+    to; one that leaves the tree is refused, so a push never shares more than the folder
+    the user named. One ``scandir`` per folder and one ``stat`` per file: a tree of
+    10,000 files takes tens of milliseconds."""
+    root = os.fspath(directory)
+    if not os.path.isdir(root):
+        raise NotFound(f"directory {root!r} does not exist")
+    real_root = os.path.realpath(root)
+    inside = real_root.rstrip(os.sep) + os.sep
+
+    def leaves(path: str) -> ValidationError:
+        return ValidationError(f"{path!r} is a symlink that leaves {root!r}; copy what it "
+                               "points to into the tree to push it")
+
+    files: dict[str, tuple[str, int]] = {}  # strings: a Path costs more than its stat
+    # (folder, its dataset path + "/", its real path, the real paths of the folders above)
+    stack: list[tuple[str, str, str, frozenset[str]]] = [(root, "", real_root, frozenset())]
+    while stack:
+        folder, prefix, real, above = stack.pop()
+        with os.scandir(folder) as entries:
+            for entry in entries:
+                link = entry.is_symlink()
+                target = os.path.realpath(entry.path) if link else ""
+                if link and target != real_root and not target.startswith(inside):
+                    raise leaves(entry.path)
+                if entry.is_dir():
+                    child_real = target or os.path.join(real, entry.name)
+                    if child_real in above or child_real == real:
+                        continue  # a symlink loop back to a folder above: walked already
+                    stack.append((entry.path, f"{prefix}{entry.name}/", child_real,
+                                  above | {real}))
+                elif entry.is_file():
+                    files[prefix + entry.name] = (entry.path, entry.stat().st_size)
+                else:
+                    raise ValidationError(f"{entry.path!r} is not a regular file (a broken "
+                                          "symlink, a socket or a device); remove it to push")
     return dict(sorted(files.items()))
 
 
