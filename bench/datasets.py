@@ -6,11 +6,16 @@ log-normally spread sizes, every file's content distinct), in a temporary direct
 starts an embedded Brass platform (``brass up --no-bundled``) whose ``BRASS_HOME`` is in the
 same directory, so that every copy below goes to the same disk. It then measures:
 
-* ``cp -r`` of the tree (the baseline, run three times; the median is used) against
-  ``brass dataset push`` of it (hash, upload in tar batches, store each blob once, create
-  the version) and ``brass dataset pull`` of the version into a new folder (download,
-  check every file's hash); both are run through the CLI, as users run them. A second push
-  of the unchanged tree shows the resumable path: every blob is already stored;
+* ``cp -r`` of the tree (the baseline, run four times; the median is used) against
+  ``brass dataset push`` of it and ``brass dataset pull`` of the version into a new folder,
+  both run through the CLI, as users run them, in each of the two ways the bytes travel:
+  - the default on the gateway's machine, its transfer socket (file descriptors passed;
+    the gateway hashes and stores each file once, and copies verified blobs on pull);
+  - HTTP (``--transfer http``), what a client on another machine uses, here on loopback
+    (hash, upload in tar batches, store each blob once; pull downloads and checks every
+    file's hash).
+  Each way starts from an empty object store, and a second push of the unchanged tree
+  shows the resumable path (every blob is already stored);
 * attaching the 1 GB version as a read-only resource: the first call with the mapping (the
   worker materialises the version: hash-checks every blob and hard-links it into its
   cache), then warm calls with the mapping against warm calls without any mapping to the
@@ -135,25 +140,30 @@ def load(url: str, token: str, cls: type, name: str, replicas: int) -> None:
                  == replicas, 120, f"{replicas} worker(s) of {service}")
 
 
-def transfer_rows(tmp: Path, tree: Path, size: int, env: dict[str, str]) -> dict[str, float]:
+def transfer_rows(tmp: Path, tree: Path, size: int, env: dict[str, str],
+                  blobs: Path) -> dict[str, float]:
     cli = [sys.executable, "-m", "brass._cli", "dataset"]
-    copies = [timed(["cp", "-r", str(tree), str(tmp / "cp-1")], env)]
-    out = {"push": timed([*cli, "push", str(tree), DATASET, "-q"], env)}
-    out["repush"] = timed([*cli, "push", str(tree), DATASET, "-q"], env)
-    copies.append(timed(["cp", "-r", str(tree), str(tmp / "cp-2")], env))
-    out["pull"] = timed([*cli, "pull", f"{DATASET}@1", str(tmp / "pulled"), "-q"], env)
-    copies.append(timed(["cp", "-r", str(tree), str(tmp / "cp-3")], env))
+    copies, out = [], {"bytes": float(size)}
+    original = sorted(p.relative_to(tree) for p in tree.rglob("*") if p.is_file())
+    for mode in ("local", "http"):
+        shutil.rmtree(blobs, ignore_errors=True)  # each way starts from an empty store
+        copies.append(timed(["cp", "-r", str(tree), str(tmp / "copy")], env))
+        shutil.rmtree(tmp / "copy")
+        dataset, flags = f"{DATASET}_{mode}", ["-q", "--transfer", mode]
+        out[f"push_{mode}"] = timed([*cli, "push", str(tree), dataset, *flags], env)
+        out[f"repush_{mode}"] = timed([*cli, "push", str(tree), dataset, *flags], env)
+        copies.append(timed(["cp", "-r", str(tree), str(tmp / "copy")], env))
+        shutil.rmtree(tmp / "copy")
+        out[f"pull_{mode}"] = timed([*cli, "pull", f"{dataset}@1", str(tmp / "pulled"),
+                                     *flags], env)
+        pulled = sorted(p.relative_to(tmp / "pulled") for p in (tmp / "pulled").rglob("*")
+                        if p.is_file())
+        if pulled != original or any((tmp / "pulled" / rel).read_bytes()
+                                     != (tree / rel).read_bytes() for rel in original[::97]):
+            raise RuntimeError(f"the tree pulled over {mode} differs from the pushed one")
+        shutil.rmtree(tmp / "pulled")
     out["cp"] = statistics.median(copies)
     out["cp_min"], out["cp_max"] = min(copies), max(copies)
-    pulled = sorted(p.relative_to(tmp / "pulled") for p in (tmp / "pulled").rglob("*")
-                    if p.is_file())
-    original = sorted(p.relative_to(tree) for p in tree.rglob("*") if p.is_file())
-    if pulled != original or (tmp / "pulled" / original[-1]).read_bytes() != (
-            tree / original[-1]).read_bytes():
-        raise RuntimeError("the pulled tree differs from the pushed one")
-    for copy in ("cp-1", "cp-2", "cp-3", "pulled"):
-        shutil.rmtree(tmp / copy)
-    out["bytes"] = size
     return out
 
 
@@ -161,7 +171,7 @@ def attach_rows(url: str, token: str, sizes: Sizes) -> dict[str, float]:
     load(url, token, AttachProbe, "attach", 1)
     plain = brass.connect("brass://bench/attach", gateway=url, token=token)
     mapped = brass.connect("brass://bench/attach", gateway=url, token=token,
-                           data_mapping={"tree": f"{DATASET}@1"})
+                           data_mapping={"tree": f"{DATASET}_http@1"})  # its blobs are stored
 
     def call_ms(service: Any, path: str) -> float:
         started = time.perf_counter()
@@ -298,15 +308,22 @@ def table(t: dict[str, float], a: dict[str, float], c: dict[str, float], sizes: 
         return "pass" if ok else "**FAIL**"
 
     attach = a["warm_ms"] - a["plain_ms"]
+    baseline = f"cp -r: {mbps(cp)}, runs {t['cp_min']:.2f}–{t['cp_max']:.2f} s"
     rows = [
         "| measure | baseline | Brass | ratio | target | result |",
         "|---|---|---|---|---|---|",
-        f"| push {tree} | cp -r: {mbps(cp)}, runs {t['cp_min']:.2f}–{t['cp_max']:.2f} s | "
-        f"{mbps(t['push'])} | {cp / t['push']:.2f}× | "
-        f"≥ 0.5× cp | {verdict(cp / t['push'] >= 0.5)} |",
-        f"| push again, unchanged (every blob already stored) | | {t['repush']:.2f} s | | | |",
-        f"| pull {tree} | cp -r: {mbps(cp)} | {mbps(t['pull'])} | {cp / t['pull']:.2f}× | "
-        f"≥ 0.5× cp | {verdict(cp / t['pull'] >= 0.5)} |",
+    ]
+    for mode, how, target in (("local", "same host (transfer socket, the default)", True),
+                              ("http", "over HTTP (--transfer http, loopback)", False)):
+        push, pull = t[f"push_{mode}"], t[f"pull_{mode}"]
+        rows += [
+            f"| push {tree}, {how} | {baseline} | {mbps(push)} | {cp / push:.2f}× | "
+            + (f"≥ 0.5× cp | {verdict(cp / push >= 0.5)} |" if target else "| |"),
+            f"| push again, unchanged, {how} | | {t[f'repush_{mode}']:.2f} s | | | |",
+            f"| pull {tree}, {how} | {baseline} | {mbps(pull)} | {cp / pull:.2f}× | "
+            + (f"≥ 0.5× cp | {verdict(cp / pull >= 0.5)} |" if target else "| |"),
+        ]
+    rows += [
         f"| attach the {gb:.2f} GB version, first call (materialise) | call without mapping: "
         f"{a['plain_ms']:.1f} ms | {a['first_ms']:,.0f} ms | | | |",
         f"| attach it to a warm worker (p50 of call with − without mapping) | call without "
@@ -342,8 +359,9 @@ def environment(load_avg: str, sizes: Sizes, tmp: Path) -> str:
             f"- code: commit {git('rev-parse', '--short', 'HEAD') or '?'}, "
             f"{len(git('status', '--porcelain', '--', '.', ':!bench').splitlines())} files "
             "changed outside bench/ and not committed\n"
-            f"- runs: cp -r three times (before the push, between push and pull, after the "
-            f"pull; the median is the baseline), push and pull once each through the CLI; "
+            f"- runs: cp -r four times (before each push and each pull; the median is the "
+            f"baseline), push and pull once each way through the CLI, each way from an "
+            f"empty object store; "
             f"page cache warm for all reads, `sync` before each timed step; "
             f"{sizes.calls} warm calls each with and without mapping; "
             f"{sizes.commits} commits per writer process, {sizes.appends} calls per caller")
@@ -369,7 +387,8 @@ def main() -> int:
         up = stack.enter_context(brass_up(tmp, "--no-bundled"))
         url, token, env = up.url, up.token, up.env
         print("push, pull and cp -r ...", file=sys.stderr)
-        transfers = transfer_rows(tmp, tmp / "tree", size, env)
+        transfers = transfer_rows(tmp, tmp / "tree", size, env,
+                                  up.home / "datasets" / "blobs")
         print("attach ...", file=sys.stderr)
         attach = attach_rows(url, token, sizes)
         print("commits ...", file=sys.stderr)

@@ -33,7 +33,7 @@ from brass._digest import (
     file_digest,
     hex_part,
 )
-from brass._exceptions import InternalError, NotFound, ValidationError
+from brass._exceptions import InternalError, NotFound, PayloadTooLarge, ValidationError
 
 Data = bytes | bytearray | memoryview
 _names = itertools.count()
@@ -302,6 +302,43 @@ class FilesystemBlobStore:
             os.makedirs(shard, exist_ok=True)
             os.replace(tmp, target)
         self.verified.remember(digest, os.stat(target))
+
+    def store_descriptor(self, fd: int, limit: int, buffer: bytearray) -> tuple[str, int, bool]:
+        """Store what can be read from ``fd`` (from its start, through ``buffer``), hashed
+        as it is copied: (digest, size, whether it was new). The hot loop of a same-host
+        push (``local_transfer``), one call per file: string paths, and a hard link that
+        fails when the content is stored already instead of a stat before a rename."""
+        tmp = f"{self.tmp}/fd-{os.getpid()}-{next(_names)}"
+        out = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o444)
+        hashed, view, size = ContentHash(), memoryview(buffer), 0
+        try:
+            try:
+                while n := os.preadv(fd, [buffer], size):
+                    size += n
+                    if size > limit:
+                        raise PayloadTooLarge(f"push: a file grew past the blob limit of "
+                                              f"{limit} bytes while it was read")
+                    hashed.update(view[:n])
+                    data = view[:n]
+                    while data:
+                        data = data[os.write(out, data):]
+            finally:
+                os.close(out)
+            digest = hashed.name()
+            shard = f"{self.root}/{hex_part(digest)[:2]}"
+            try:
+                os.link(tmp, f"{shard}/{digest}")
+            except FileNotFoundError:  # the first blob of its shard
+                os.makedirs(shard, exist_ok=True)
+                os.link(tmp, f"{shard}/{digest}")
+            except FileExistsError:
+                if os.stat(f"{shard}/{digest}").st_size == size:
+                    return digest, size, False
+                os.replace(tmp, f"{shard}/{digest}")  # the wrong size: a corrupt blob, repaired
+                return digest, size, True
+            return digest, size, True
+        finally:
+            _unlink(tmp)
 
     def put_file(self, path: Path) -> Blob:
         """Store a file's content (read once: hashed while it is copied)."""

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import mmap
 import os
 import secrets
 import selectors
@@ -328,6 +329,9 @@ class _Connection:
         if size > limit:
             raise PayloadTooLarge(f"push: a file of {size} bytes is over the blob limit of "
                                   f"{limit} bytes")
+        fast = getattr(self.blobs, "store_descriptor", None)
+        if fast is not None:  # the filesystem store
+            return list(fast(fd, limit, self.buffer))
         writer = self.blobs.writer()
         view, offset = memoryview(self.buffer), 0
         try:
@@ -361,12 +365,15 @@ class _Connection:
         except FileNotFoundError:
             raise missing_blob(digest, where) from None
         try:
-            # Hashed through the descriptor that is then copied: what was checked is what
-            # the client gets.
-            hashed, view, size = ContentHash(digest), memoryview(self.buffer), 0
-            while n := os.preadv(source, [self.buffer], size):
-                hashed.update(view[:n])
-                size += n
+            # Hashed through the descriptor that is then copied (mapped, not read into a
+            # buffer: the kernel copies it next), so what was checked is what the client
+            # gets; blob files are the platform's own and read-only.
+            size = os.fstat(source).st_size
+            hashed = ContentHash(digest)
+            if size:
+                with mmap.mmap(source, size, prot=mmap.PROT_READ) as mapped, \
+                        memoryview(mapped) as view:
+                    hashed.update(view)
             if hashed.name() != digest:
                 raise corrupt(digest, where)
             return _copy(source, fd, size)

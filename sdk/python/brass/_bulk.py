@@ -17,7 +17,7 @@ from collections.abc import Iterable
 from typing import Any
 from urllib.parse import urlsplit
 
-from ._codec import Encoding, decode
+from ._encoding import Encoding
 from ._exceptions import BrassError, DeadlineExceeded, error_from_wire
 
 Part = bytes | bytearray | memoryview
@@ -128,6 +128,8 @@ class BulkConnection:
 
 
 def _error(status: int, headers: dict[str, str], body: bytearray) -> BrassError:
+    from ._codec import decode
+
     tree: Any = {}
     try:
         tree = decode(bytes(body), Encoding.from_content_type(headers.get("content-type")))

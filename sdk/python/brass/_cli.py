@@ -23,16 +23,16 @@ from pathlib import Path
 from typing import Any
 
 from ._client import Client, MethodProxy, ServiceProxy
-from ._codec import encode_verbose
 from ._config import DEFAULT_PORT, BrassHome
 from ._dataset_cli import add_dataset_parser
 from ._docker_cli import add_logs_parser
 from ._exceptions import BrassError, DeclarationError
-from ._manifest import Runtime
 from ._references import ServiceRef
 
 
 def _print_json(value: Any) -> None:
+    from ._codec import encode_verbose  # numpy: imported by the commands that print values
+
     print(json.dumps(json.loads(encode_verbose(value)), indent=2))
 
 
@@ -328,6 +328,7 @@ def load_service_main(argv: list[str] | None = None) -> int:
 
 
 def _module_manifest(ref: ServiceRef, module: str, version: str | None) -> Any:
+    from ._manifest import Runtime
     from ._service import build_manifest
     from ._worker import load_service_class
 

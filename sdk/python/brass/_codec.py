@@ -17,12 +17,12 @@ from __future__ import annotations
 import base64
 import json
 import struct
-from enum import Enum
 from typing import Any
 
 import msgpack
 import numpy as np
 
+from ._encoding import Encoding
 from ._exceptions import BadRequest, ValidationError
 
 ARRAY_EXT = 1
@@ -33,35 +33,6 @@ _HEAD_CHUNK = 16384
 MAX_NDIM = 32
 ALLOWED_DTYPES = frozenset({"bool", "int8", "int16", "int32", "int64", "uint8", "uint16",
                             "uint32", "uint64", "float16", "float32", "float64"})
-
-
-class Encoding(str, Enum):
-    """The media types Brass speaks."""
-
-    BINARY = "application/x-brass-msgpack"
-    VERBOSE = "application/json"
-
-    @classmethod
-    def from_name(cls, name: str) -> Encoding:
-        aliases = {"binary": cls.BINARY, "msgpack": cls.BINARY, "verbose": cls.VERBOSE,
-                   "json": cls.VERBOSE}
-        if name in aliases:
-            return aliases[name]
-        try:
-            return cls(name)
-        except ValueError:
-            raise BadRequest(f"encoding {name!r}: expected 'binary' or 'verbose'") from None
-
-    @classmethod
-    def from_content_type(cls, content_type: str | None) -> Encoding:
-        media = (content_type or cls.VERBOSE.value).split(";")[0].strip().lower()
-        if media in ("application/x-brass-msgpack", "application/msgpack",
-                     "application/x-msgpack"):
-            return cls.BINARY
-        if media in ("application/json", ""):
-            return cls.VERBOSE
-        raise BadRequest(f"content type {content_type!r}: expected "
-                         f"{cls.BINARY.value} or {cls.VERBOSE.value}")
 
 
 # ---------------------------------------------------------------- binary

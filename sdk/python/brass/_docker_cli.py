@@ -30,11 +30,13 @@ import tarfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ._exceptions import BadRequest, DeclarationError, ServiceUnavailable
-from ._manifest import Runtime, RuntimeKind, ServiceManifest
 from ._references import ServiceRef
+
+if TYPE_CHECKING:
+    from ._manifest import ServiceManifest
 
 LABEL_MANIFEST = "brass.manifest"
 LABEL_ENTRY = "brass.entry"
@@ -233,6 +235,8 @@ def image_labels(client: Any, tag: str) -> dict[str, str] | None:
 # -- service images
 def manifest_of_image(client: Any, tag: str) -> ServiceManifest:
     """The service manifest stored in the labels of image ``tag``."""
+    from ._manifest import ServiceManifest
+
     labels = image_labels(client, tag)
     if labels is None:
         raise ImageBuildError(f"no local image {tag}; build it with brass_build_docker")
@@ -280,6 +284,8 @@ def read_manifest_in_image(client: Any, image_id: str, ref: ServiceRef,
                            version: str | None) -> ServiceManifest:
     """Import the service inside ``image_id`` (no network, read-only) and return its
     manifest, runtime not yet filled in."""
+    from ._manifest import ServiceManifest
+
     labels = client.images.get(image_id).labels or {}
     entry = labels.get(LABEL_ENTRY)
     if not entry:
@@ -308,6 +314,8 @@ def build_service_image(ref: ServiceRef, dockerfile: Path, context: Path | None 
                         version: str | None = None, tag: str | None = None,
                         verbose: bool = False) -> ServiceManifest:
     """``brass_build_docker``: build, read the manifest inside, label and tag the image."""
+    from ._manifest import Runtime, RuntimeKind
+
     if not dockerfile.is_file():
         raise ImageBuildError(f"no Dockerfile {dockerfile}")
     context = context or dockerfile.parent
@@ -330,6 +338,7 @@ def build_service_image(ref: ServiceRef, dockerfile: Path, context: Path | None 
 
 def print_manifest_main(argv: list[str]) -> int:
     """Inside an image: print the manifest of the service class (the build's probe)."""
+    from ._manifest import Runtime, RuntimeKind
     from ._service import build_manifest
     from ._worker import load_service_class
 
