@@ -6,7 +6,8 @@ log-normally spread sizes, every file's content distinct), in a temporary direct
 starts an embedded Brass platform (``brass up --no-bundled``) whose ``BRASS_HOME`` is in the
 same directory, so that every copy below goes to the same disk. It then measures:
 
-* ``cp -r`` of the tree (the baseline, run four times; the median is used) against
+* ``cp -r`` of the tree (the baseline, run before each push and each pull; the median is
+  used) against
   ``brass dataset push`` of it and ``brass dataset pull`` of the version into a new folder,
   both run through the CLI, as users run them, in each of the two ways the bytes travel:
   - the default on the gateway's machine, its transfer socket (file descriptors passed;
@@ -14,8 +15,9 @@ same directory, so that every copy below goes to the same disk. It then measures
   - HTTP (``--transfer http``), what a client on another machine uses, here on loopback
     (hash, upload in tar batches, store each blob once; pull downloads and checks every
     file's hash).
-  Each way starts from an empty object store, and a second push of the unchanged tree
-  shows the resumable path (every blob is already stored);
+  Each way is run three times (once with ``--quick``), every push into an empty object
+  store, and the medians are reported with their range; a second push of the unchanged
+  tree shows the resumable path (every blob is already stored);
 * attaching the 1 GB version as a read-only resource: the first call with the mapping (the
   worker materialises the version: hash-checks every blob and hard-links it into its
   cache), then warm calls with the mapping against warm calls without any mapping to the
@@ -141,37 +143,48 @@ def load(url: str, token: str, cls: type, name: str, replicas: int) -> None:
 
 
 def transfer_rows(tmp: Path, tree: Path, size: int, env: dict[str, str],
-                  blobs: Path) -> dict[str, float]:
+                  blobs: Path, runs: int) -> dict[str, Any]:
+    """Medians of ``runs`` pushes and pulls each way, every push into an empty object
+    store, with ``cp -r`` before each push and each pull (its median is the baseline)."""
     cli = [sys.executable, "-m", "brass._cli", "dataset"]
-    copies, out = [], {"bytes": float(size)}
+    copies: list[float] = []
+    out: dict[str, Any] = {"bytes": float(size)}
     original = sorted(p.relative_to(tree) for p in tree.rglob("*") if p.is_file())
     for mode in ("local", "http"):
-        shutil.rmtree(blobs, ignore_errors=True)  # each way starts from an empty store
-        copies.append(timed(["cp", "-r", str(tree), str(tmp / "copy")], env))
-        shutil.rmtree(tmp / "copy")
-        dataset, flags = f"{DATASET}_{mode}", ["-q", "--transfer", mode]
-        out[f"push_{mode}"] = timed([*cli, "push", str(tree), dataset, *flags], env)
-        out[f"repush_{mode}"] = timed([*cli, "push", str(tree), dataset, *flags], env)
-        copies.append(timed(["cp", "-r", str(tree), str(tmp / "copy")], env))
-        shutil.rmtree(tmp / "copy")
-        out[f"pull_{mode}"] = timed([*cli, "pull", f"{dataset}@1", str(tmp / "pulled"),
-                                     *flags], env)
-        pulled = sorted(p.relative_to(tmp / "pulled") for p in (tmp / "pulled").rglob("*")
-                        if p.is_file())
-        if pulled != original or any((tmp / "pulled" / rel).read_bytes()
-                                     != (tree / rel).read_bytes() for rel in original[::97]):
-            raise RuntimeError(f"the tree pulled over {mode} differs from the pushed one")
-        shutil.rmtree(tmp / "pulled")
+        pushes, pulls = [], []
+        for run in range(runs):
+            shutil.rmtree(blobs, ignore_errors=True)  # each push starts from an empty store
+            copies.append(timed(["cp", "-r", str(tree), str(tmp / "copy")], env))
+            shutil.rmtree(tmp / "copy")
+            dataset, flags = f"{DATASET}_{mode}_{run}", ["-q", "--transfer", mode]
+            pushes.append(timed([*cli, "push", str(tree), dataset, *flags], env))
+            if run == 0:
+                out[f"repush_{mode}"] = timed([*cli, "push", str(tree), dataset, *flags], env)
+            copies.append(timed(["cp", "-r", str(tree), str(tmp / "copy")], env))
+            shutil.rmtree(tmp / "copy")
+            pulls.append(timed([*cli, "pull", f"{dataset}@1", str(tmp / "pulled"), *flags],
+                               env))
+            pulled = sorted(p.relative_to(tmp / "pulled")
+                            for p in (tmp / "pulled").rglob("*") if p.is_file())
+            if pulled != original or any((tmp / "pulled" / rel).read_bytes()
+                                         != (tree / rel).read_bytes() for rel in original[::97]):
+                raise RuntimeError(f"the tree pulled over {mode} differs from the pushed one")
+            shutil.rmtree(tmp / "pulled")
+        out[f"push_{mode}"], out[f"pull_{mode}"] = statistics.median(pushes), \
+            statistics.median(pulls)
+        out[f"push_{mode}_range"] = f"{min(pushes):.2f}–{max(pushes):.2f} s"
+        out[f"pull_{mode}_range"] = f"{min(pulls):.2f}–{max(pulls):.2f} s"
     out["cp"] = statistics.median(copies)
     out["cp_min"], out["cp_max"] = min(copies), max(copies)
+    out["stored"] = f"{DATASET}_http_{runs - 1}"  # the version whose blobs the store holds
     return out
 
 
-def attach_rows(url: str, token: str, sizes: Sizes) -> dict[str, float]:
+def attach_rows(url: str, token: str, sizes: Sizes, dataset: str) -> dict[str, float]:
     load(url, token, AttachProbe, "attach", 1)
     plain = brass.connect("brass://bench/attach", gateway=url, token=token)
     mapped = brass.connect("brass://bench/attach", gateway=url, token=token,
-                           data_mapping={"tree": f"{DATASET}_http@1"})  # its blobs are stored
+                           data_mapping={"tree": f"{dataset}@1"})
 
     def call_ms(service: Any, path: str) -> float:
         started = time.perf_counter()
@@ -296,7 +309,7 @@ def _callers(services: list[Any], calls: int) -> float:
     return callers * calls / (time.perf_counter() - started)
 
 
-def table(t: dict[str, float], a: dict[str, float], c: dict[str, float], sizes: Sizes) -> str:
+def table(t: dict[str, Any], a: dict[str, float], c: dict[str, float], sizes: Sizes) -> str:
     gb = t["bytes"] / 1e9
     cp = t["cp"]
     tree = f"{gb:.2f} GB, {sizes.files:,} files"
@@ -317,10 +330,12 @@ def table(t: dict[str, float], a: dict[str, float], c: dict[str, float], sizes: 
                               ("http", "over HTTP (--transfer http, loopback)", False)):
         push, pull = t[f"push_{mode}"], t[f"pull_{mode}"]
         rows += [
-            f"| push {tree}, {how} | {baseline} | {mbps(push)} | {cp / push:.2f}× | "
+            f"| push {tree}, {how} | {baseline} | {mbps(push)}, runs {t[f'push_{mode}_range']} "
+            f"| {cp / push:.2f}× | "
             + (f"≥ 0.5× cp | {verdict(cp / push >= 0.5)} |" if target else "| |"),
             f"| push again, unchanged, {how} | | {t[f'repush_{mode}']:.2f} s | | | |",
-            f"| pull {tree}, {how} | {baseline} | {mbps(pull)} | {cp / pull:.2f}× | "
+            f"| pull {tree}, {how} | {baseline} | {mbps(pull)}, runs {t[f'pull_{mode}_range']} "
+            f"| {cp / pull:.2f}× | "
             + (f"≥ 0.5× cp | {verdict(cp / pull >= 0.5)} |" if target else "| |"),
         ]
     rows += [
@@ -359,9 +374,9 @@ def environment(load_avg: str, sizes: Sizes, tmp: Path) -> str:
             f"- code: commit {git('rev-parse', '--short', 'HEAD') or '?'}, "
             f"{len(git('status', '--porcelain', '--', '.', ':!bench').splitlines())} files "
             "changed outside bench/ and not committed\n"
-            f"- runs: cp -r four times (before each push and each pull; the median is the "
-            f"baseline), push and pull once each way through the CLI, each way from an "
-            f"empty object store; "
+            f"- runs: push and pull through the CLI, each way three times (one with --quick), "
+            f"every push into an empty object store, the medians reported; cp -r before "
+            f"each push and each pull, its median the baseline; "
             f"page cache warm for all reads, `sync` before each timed step; "
             f"{sizes.calls} warm calls each with and without mapping; "
             f"{sizes.commits} commits per writer process, {sizes.appends} calls per caller")
@@ -388,9 +403,9 @@ def main() -> int:
         url, token, env = up.url, up.token, up.env
         print("push, pull and cp -r ...", file=sys.stderr)
         transfers = transfer_rows(tmp, tmp / "tree", size, env,
-                                  up.home / "datasets" / "blobs")
+                                  up.home / "datasets" / "blobs", 1 if args.quick else 3)
         print("attach ...", file=sys.stderr)
-        attach = attach_rows(url, token, sizes)
+        attach = attach_rows(url, token, sizes, transfers["stored"])
         print("commits ...", file=sys.stderr)
         commits = commit_rows(tmp, url, token, env, sizes)
         info = environment(load_avg, sizes, tmp)

@@ -12,7 +12,7 @@ import asyncio
 import logging
 import secrets
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, MutableMapping
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -22,6 +22,7 @@ from fastapi import FastAPI, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from brass import _keys
@@ -62,9 +63,11 @@ def create_app(settings: GatewaySettings, extra_routers: tuple[Any, ...] = ()) -
         sweeper = asyncio.create_task(_sweep_payloads(state))
         if settings.transfer_socket:  # ready before the first push asks for it
             asyncio.get_running_loop().run_in_executor(None, state.transfer_server.start)
+        warming = asyncio.create_task(_warm_up(app))
         try:
             yield
         finally:
+            warming.cancel()
             sweeper.cancel()
             state.close()
             await state.broker.stop()
@@ -93,6 +96,37 @@ async def _start(settings: GatewaySettings) -> GatewayState:
                          datasets=open_dataset_store(settings.home / "datasets"),
                          metrics=GatewayMetrics(lambda: _queue_depths(broker)))
     return state
+
+
+async def _warm_up(app: FastAPI) -> None:
+    """Pay the first request's costs before a user does: FastAPI builds each included
+    router's routes (their parameter models) on the first request that reaches it, and
+    anyio imports its thread backend on the first ``run_in_threadpool``. Together about
+    0.1 s, once. Each API route taking GET without path parameters is asked for, without
+    a token (what it answers does not matter here; the docs are left to their first
+    reader)."""
+    await run_in_threadpool(lambda: None)
+    # Included routers (datasets, the registry's) are not in app.routes: one path each.
+    paths = sorted({"/v1/datasets", "/v1/namespaces/_/owners"} | {path for route in app.routes
+                    if isinstance(path := getattr(route, "path", None), str)
+                    and "GET" in getattr(route, "methods", ()) and "{" not in path
+                    and path.startswith(("/v1/", "/healthz", "/readyz", "/metrics"))})
+
+    async def receive() -> dict[str, Any]:
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(_: MutableMapping[str, Any]) -> None:
+        pass
+
+    for path in paths:
+        scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+                 "method": "GET", "scheme": "http", "path": path, "raw_path": path.encode(),
+                 "query_string": b"", "root_path": "", "headers": [],
+                 "client": ("127.0.0.1", 0), "server": ("127.0.0.1", 0)}
+        try:
+            await app(scope, receive, send)
+        except Exception:  # a warm-up never stops the gateway
+            log.debug("warm-up request to %s failed", path, exc_info=True)
 
 
 async def _sweep_payloads(state: GatewayState) -> None:

@@ -12,6 +12,7 @@ errors and timeouts as ``Client``.
 from __future__ import annotations
 
 import http.client
+import json
 import threading
 from collections.abc import Iterable
 from typing import Any
@@ -119,6 +120,13 @@ class BulkConnection:
             raise _error(response.status, headers, body)
         return BulkResponse(response.status, headers, body)
 
+    def json(self, method: str, path: str, body: Any = None) -> Any:
+        """A JSON request (``body`` None: none) and its decoded JSON answer."""
+        parts = [json.dumps(body).encode()] if body is not None else []
+        answer = self.request(method, path, parts, {"content-type": "application/json",
+                                                    "accept": "application/json"})
+        return json.loads(answer.body) if answer.body else None
+
     def close(self) -> None:
         """Close every thread's connection."""
         with self._lock:
@@ -143,7 +151,7 @@ def bulk_connection(client: Any) -> BulkConnection | None:
     does not talk over the network (a test transport)."""
     if getattr(client, "transport", None) is not None:
         return None
-    headers = {k: v for k, v in client.http.headers.items()
+    headers = {k: v for k, v in client.headers.items()
                if k.lower() in ("authorization", "user-agent")}
     return BulkConnection(client.url, headers, client.timeout_s + 10)
 

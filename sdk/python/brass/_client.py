@@ -12,18 +12,19 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import httpx
-
 from ._config import api_token, gateway_url
 from ._encoding import Encoding
 from ._exceptions import BadRequest, BrassError, DeadlineExceeded, ValidationError, error_from_wire
 from ._references import ServiceRef
 
 if TYPE_CHECKING:
+    import httpx
+
     from ._manifest import MethodManifest, ServiceManifest
 
-# The codecs (numpy), manifests (pydantic) and types are imported where a call needs them:
-# a client that only moves datasets, and every CLI command, starts 0.2 s sooner.
+# httpx, the codecs (numpy), manifests (pydantic) and types are imported where a request
+# needs them: a same-host dataset push or pull, which speaks through ``_bulk``, never
+# imports them, and every CLI command starts sooner.
 
 
 def decode(data: Any, encoding: Encoding) -> Any:
@@ -56,18 +57,28 @@ class Client:
         self.encoding = Encoding.from_name(encoding)
         self.timeout_s = timeout_s
         self.transport = transport
-        headers = {"user-agent": "brass-python"}
+        self.headers = {"user-agent": "brass-python"}
         token = api_token(token)
         if token:
-            headers["authorization"] = f"Bearer {token}"
-        # Plain http:// needs no TLS context (loading the CA bundle costs 20 ms per client).
-        verify = self.url.startswith("https:")
-        self.http = httpx.Client(base_url=self.url, headers=headers, transport=transport,
-                                 timeout=httpx.Timeout(timeout_s + 10, connect=10),
-                                 verify=verify)
+            self.headers["authorization"] = f"Bearer {token}"
+        self._http: httpx.Client | None = None
+
+    @property
+    def http(self) -> httpx.Client:
+        """The httpx connection, made on first use."""
+        if self._http is None:
+            import httpx
+
+            # Plain http:// needs no TLS context (loading the CA bundle costs 20 ms).
+            self._http = httpx.Client(base_url=self.url, headers=self.headers,
+                                      transport=self.transport,
+                                      timeout=httpx.Timeout(self.timeout_s + 10, connect=10),
+                                      verify=self.url.startswith("https:"))
+        return self._http
 
     def close(self) -> None:
-        self.http.close()
+        if self._http is not None:
+            self._http.close()
 
     def __enter__(self) -> Client:
         return self
@@ -77,6 +88,8 @@ class Client:
 
     # -- plumbing
     def _send(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        import httpx
+
         try:
             response = self.http.request(method, path, **kwargs)
         except httpx.TimeoutException as exc:

@@ -176,6 +176,19 @@ def _write_verified(chunks: Iterator[bytes], digest: str, dest: Path, where: str
     return size
 
 
+class _NoBar:
+    """What ``--quiet`` shows: nothing (and tqdm is not imported for it)."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        pass
+
+    def update(self, _: int) -> None:
+        pass
+
+
 def _run_all(tasks: list[Callable[[], T]], on_done: Callable[[T], None]) -> None:
     """Run ``tasks`` on THREADS threads, calling ``on_done`` (in this thread) with each
     result; the first error stops what has not started and is raised."""
@@ -208,7 +221,8 @@ class DatasetTransfer:
         """Use the gateway's transfer socket for this push or pull, if it can be."""
         if self.mode == "http" or self.bulk is None:
             return False
-        self.local = LocalTransfer.offer(self.client, ref.namespace, ref.name, mode, version,
+        self.local = LocalTransfer.offer(self._json, self.client.url, self.client.timeout_s,
+                                         ref.namespace, ref.name, mode, version,
                                          required=self.mode == "local")
         return self.local is not None
 
@@ -224,6 +238,13 @@ class DatasetTransfer:
         return self.bulk.request(method, path, parts or [],
                                  {"content-type": content_type}).body
 
+    def _json(self, method: str, path: str, body: Any = None) -> Any:
+        """A JSON request, over the bulk connection when there is one (it needs no httpx)."""
+        if self.bulk is None:
+            return self.client._send(method, path, json=body,
+                                     headers={"accept": "application/json"}).json()
+        return self.bulk.json(method, path, body)
+
     def close(self) -> None:
         if self.bulk is not None:
             self.bulk.close()
@@ -232,19 +253,20 @@ class DatasetTransfer:
             self.local = None
 
     def _bar(self, total: int, desc: str) -> Any:
+        if not self.progress:
+            return _NoBar()
         from tqdm import tqdm
 
         return tqdm(total=total, unit="B", unit_scale=True, desc=desc, file=sys.stderr,
-                    disable=not self.progress, leave=False)
+                    leave=False)
 
     # -- push
     def missing(self, ref: DatasetRef, digests: list[str]) -> list[str]:
         """Which of ``digests`` the object store lacks."""
         out: list[str] = []
         for start in range(0, len(digests), MISSING_QUERY):
-            answer = self.client._send(
-                "POST", f"/v1/datasets/{ref.namespace}/{ref.name}/blobs/missing",
-                json={"blobs": digests[start:start + MISSING_QUERY]}).json()
+            answer = self._json("POST", f"/v1/datasets/{ref.namespace}/{ref.name}/blobs/missing",
+                                {"blobs": digests[start:start + MISSING_QUERY]})
             out += answer["missing"]
         return out
 
@@ -289,8 +311,7 @@ class DatasetTransfer:
                                           for p in tree}, "message": message}
         if public is not None:
             body["public"] = public
-        made = self.client._send("POST", f"/v1/datasets/{ref.namespace}/{ref.name}/versions",
-                                 json=body).json()
+        made = self._json("POST", f"/v1/datasets/{ref.namespace}/{ref.name}/versions", body)
         report.version = made["version"]
         report.skipped_blobs = max(0, len({f.digest for f in files.values()})
                                    - report.uploaded_blobs)
@@ -327,8 +348,7 @@ class DatasetTransfer:
         """Make ``directory`` hold the files of ``name`` (ns/name[@version]); files already
         there with the right content are kept, others are fetched and checked."""
         ref = DatasetRef.parse(name)
-        manifest = self.client.get_json(
-            f"/v1/datasets/{ref.namespace}/{ref.name}/{ref.selector}")
+        manifest = self._json("GET", f"/v1/datasets/{ref.namespace}/{ref.name}/{ref.selector}")
         Path(directory).mkdir(parents=True, exist_ok=True)
         root = os.fspath(directory)
         base = f"/v1/datasets/{ref.namespace}/{ref.name}/{manifest['version']}"

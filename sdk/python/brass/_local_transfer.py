@@ -30,7 +30,7 @@ from __future__ import annotations
 import os
 import socket
 import threading
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -137,23 +137,24 @@ class LocalTransfer:
         self._channel()  # the first connection proves the socket and the ticket
 
     @classmethod
-    def offer(cls, client: Any, namespace: str, name: str, mode: str,
-              version: int | None = None, required: bool = False) -> LocalTransfer | None:
-        """A transfer over the socket of ``client``'s gateway if it is on this machine,
-        else None (or TransferUnavailable when ``required``)."""
+    def offer(cls, ask: Callable[[str, str, Any], Any], gateway: str, timeout_s: float,
+              namespace: str, name: str, mode: str, version: int | None = None,
+              required: bool = False) -> LocalTransfer | None:
+        """A transfer over the socket of the gateway at ``gateway`` (asked through
+        ``ask(method, path, json_body)``) if it is on this machine, else None (or
+        TransferUnavailable when ``required``)."""
         body: dict[str, Any] = {"mode": mode}
         if version is not None:
             body["version"] = version
         try:
-            answer = client._send("POST", f"/v1/datasets/{namespace}/{name}/local",
-                                  json=body).json()
-            return cls(str(answer["socket"]), str(answer["ticket"]), client.timeout_s)
+            answer = ask("POST", f"/v1/datasets/{namespace}/{name}/local", body)
+            return cls(str(answer["socket"]), str(answer["ticket"]), timeout_s)
         except (OSError, NotFound, Unauthorized, KeyError, TypeError) as exc:
             # No route (an older gateway), no socket here, or the socket of another
             # gateway (the ticket is not its own): HTTP it is.
             if required:
                 raise TransferUnavailable(
-                    f"the gateway at {client.url} cannot be reached through a transfer "
+                    f"the gateway at {gateway} cannot be reached through a transfer "
                     f"socket from this machine ({exc}); use --transfer http") from None
             return None
 
