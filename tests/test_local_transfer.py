@@ -136,40 +136,27 @@ def test_tickets_follow_the_dataset_access_rules(platform, tmp_path):
     assert bad.status_code == 422
 
 
-class _Answer:
-    def __init__(self, body: dict[str, Any]) -> None:
-        self.body = body
-
-    def json(self) -> dict[str, Any]:
-        return self.body
+def answering(path: str) -> Any:
+    """A gateway elsewhere answering the ticket request with a socket at ``path``; only
+    the HTTP answer is made up here."""
+    return lambda method, url, body: {"socket": path, "ticket": "t"}
 
 
-class _RemoteGateway:
-    """A client whose gateway answers the ticket request with a socket this machine does
-    not have (a gateway elsewhere). Only the HTTP answer is made up here."""
-
-    url = "http://gateway.elsewhere:8000"
-    timeout_s = 5.0
-
-    def __init__(self, path: str) -> None:
-        self.path = path
-
-    def _send(self, method: str, path: str, **_: Any) -> _Answer:
-        return _Answer({"socket": self.path, "ticket": "t"})
+ELSEWHERE = "http://gateway.elsewhere:8000"
 
 
 def test_a_gateway_on_another_machine_means_http(tmp_path):
-    away = _RemoteGateway(str(tmp_path / "no-such.sock"))
-    assert LocalTransfer.offer(away, "lab", "x", "push") is None
+    away = answering(str(tmp_path / "no-such.sock"))
+    assert LocalTransfer.offer(away, ELSEWHERE, 5, "lab", "x", "push") is None
     with pytest.raises(TransferUnavailable, match="use --transfer http"):
-        LocalTransfer.offer(away, "lab", "x", "push", required=True)
+        LocalTransfer.offer(away, ELSEWHERE, 5, "lab", "x", "push", required=True)
 
 
 def test_another_gateways_socket_means_http(platform, tmp_path):
     """A socket at the advertised path that belongs to another gateway does not know the
     ticket: the client goes on over HTTP."""
     other = ticket(platform, "lab/other", {"mode": "push"}).json()["socket"]
-    assert LocalTransfer.offer(_RemoteGateway(other), "lab", "x", "push") is None
+    assert LocalTransfer.offer(answering(other), ELSEWHERE, 5, "lab", "x", "push") is None
 
 
 def test_the_transfer_process_and_its_socket_end_with_the_server(tmp_path):
