@@ -265,8 +265,9 @@ def dataset_router(store: FilesystemDatasetStore) -> APIRouter:
     async def local_ticket(ns: str, name: str, body: LocalTicketRequest,
                            request: Request) -> dict[str, Any]:
         """For a client on the gateway's own machine: push or pull by passing file
-        descriptors over a Unix socket instead of sending the bytes (``brass
-        ._local_transfer``). The access checks are those of the HTTP push and pull."""
+        descriptors over a Unix socket instead of sending the bytes
+        (``brass._local_transfer``). The access checks are those of the HTTP push and
+        pull."""
         if body.mode == "push":
             identity = await access(request).write(await who(request),
                                                    str(_ref(ns, name)), claim=True)

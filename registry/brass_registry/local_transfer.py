@@ -9,7 +9,7 @@ says what its connections may do:
 - a pull ticket lets them read the blobs of one dataset version.
 
 The sockets are served by a process of their own, ``python -m brass_registry.local_transfer``.
-The gateway starts it on its first ticket, hands it the listening socket, and sends it each
+The gateway starts it when it starts, hands it the listening socket, and sends it each
 grant over a control socket before answering the HTTP request. The transfer process forks a
 child for every connection, and the client opens one connection per thread it transfers
 with. So a push hashes on as many cores as the client has threads, and the gateway's own
@@ -71,7 +71,8 @@ class Grant:
 
 
 class TransferServer:
-    """A gateway process's handle on its transfer process, started by the first grant."""
+    """A gateway process's handle on its transfer process (started by ``start``, or else
+    by the first grant)."""
 
     def __init__(self, folder: Path, datasets_root: Path) -> None:
         self.folder = folder
@@ -109,14 +110,11 @@ class TransferServer:
         if len(str(path)) > SUN_PATH_MAX:  # a deep home: a private folder in /tmp instead
             self._private_dir = tempfile.mkdtemp(prefix="brass-transfer-")
             path = Path(self._private_dir) / "gateway.sock"
-        else:
-            self.folder.mkdir(parents=True, exist_ok=True)
+        else:  # the folder keeps others out while the socket is made (no umask: threads)
+            self.folder.mkdir(mode=0o700, parents=True, exist_ok=True)
         listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        old = os.umask(0o177)  # the socket is born 0600: the platform's own user only
-        try:
-            listener.bind(str(path))
-        finally:
-            os.umask(old)
+        listener.bind(str(path))
+        os.chmod(path, 0o600)  # the platform's own user only
         listener.listen(MAX_CONNECTIONS)
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:

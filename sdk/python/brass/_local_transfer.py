@@ -17,9 +17,9 @@ The server is ``brass_registry.local_transfer``. Messages are msgpack maps, one 
 
 - ``{"ticket": t}`` is answered by ``{"ok": true}``, first on every connection;
 - ``{"op": "put"}`` with n descriptors of regular files is answered by
-  ``{"blobs": [[sha256, size, stored], ...]}``: each file is stored as a blob, and
-  ``stored`` is false when the store held that content already;
-- ``{"op": "get", "blobs": [sha256, ...]}`` with n descriptors of files opened for
+  ``{"blobs": [[digest, size, new], ...]}``: each file is stored as a blob, and ``new`` is
+  false when the store held that content already;
+- ``{"op": "get", "blobs": [digest, ...]}`` with n descriptors of files opened for
   writing is answered by ``{"sizes": [...]}``: each file receives its blob, verified first;
 - an error is answered by ``{"error": {...}}`` (``BrassError.to_wire()``), and the
   connection stays usable.
@@ -168,7 +168,7 @@ class LocalTransfer:
         return channel
 
     def put(self, paths: Sequence[str | Path]) -> list[tuple[str, int, bool]]:
-        """Store each file as a blob: (sha256, size, whether it was new) for each."""
+        """Store each file as a blob: (digest, size, whether it was new) for each."""
         fds = _open_all(paths, os.O_RDONLY)
         try:
             answer = self._channel().request({"op": "put"}, fds)
