@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-import mmap
 import os
 import secrets
 import selectors
@@ -363,15 +362,14 @@ class _Connection:
         except FileNotFoundError:
             raise missing_blob(digest, where) from None
         try:
-            # Hashed through the descriptor that is then copied (mapped, not read into a
-            # buffer: the kernel copies it next), so what was checked is what the client
-            # gets; blob files are the platform's own and read-only.
-            size = os.fstat(source).st_size
-            hashed = ContentHash(digest)
-            if size:
-                with mmap.mmap(source, size, prot=mmap.PROT_READ) as mapped, \
-                        memoryview(mapped) as view:
-                    hashed.update(view)
+            # Hashed through the descriptor that is then copied, so what was checked is
+            # what the client gets (blob files are the platform's own and read-only).
+            # Read into a buffer: as fast as a mapping here, and a file cut short under a
+            # mapping would be a SIGBUS.
+            hashed, view, size = ContentHash(digest), memoryview(self.buffer), 0
+            while n := os.preadv(source, [self.buffer], size):
+                hashed.update(view[:n])
+                size += n
             if hashed.name() != digest:
                 raise corrupt(digest, where)
             return _copy(source, fd, size)
