@@ -355,13 +355,18 @@ class DatasetTransfer:
         files: dict[str, dict[str, Any]] = manifest["files"]
         wanted: dict[str, list[str]] = {}
         sizes: dict[str, int] = {}
+        folders: dict[str, bool] = {}  # folder -> whether it exists (a new one holds nothing)
         for rel, entry in files.items():
             target = _target(root, rel)
-            if not _holds(target, entry["blob"], entry["size"]):
+            folder = os.path.dirname(target)
+            if folder not in folders:
+                folders[folder] = os.path.isdir(folder)
+            if not (folders[folder] and _holds(target, entry["blob"], entry["size"])):
                 wanted.setdefault(entry["blob"], []).append(target)
                 sizes[entry["blob"]] = entry["size"]
-        for folder in {os.path.dirname(p) for paths in wanted.values() for p in paths}:
-            os.makedirs(folder, exist_ok=True)
+        for folder, exists in folders.items():
+            if not exists:
+                os.makedirs(folder, exist_ok=True)
         needed = [LocalFile(paths[0], d, sizes[d]) for d, paths in wanted.items()]
         tasks: list[Callable[[], int]]
         if needed and self._open_local(ref, "pull", manifest["version"]):
