@@ -86,8 +86,13 @@ class TransferServer:
     def start(self) -> None:
         """Start the transfer process now rather than on the first grant."""
         with self._lock:
-            if not self._closed and (self._process is None or self._process.poll() is not None):
-                self._start()
+            if not self._closed:
+                self._running()
+
+    def _running(self) -> None:
+        """(Re)start the transfer process unless it runs (the lock held)."""
+        if self._process is None or self._process.poll() is not None:
+            self._start()
 
     def grant(self, grant: Grant) -> dict[str, Any]:
         """A ticket for ``grant``, and the socket to present it on. The transfer process
@@ -96,8 +101,7 @@ class TransferServer:
         with self._lock:
             if self._closed:
                 raise NotFound("this gateway is shutting down; its transfer socket is closed")
-            if self._process is None or self._process.poll() is not None:
-                self._start()
+            self._running()
             assert self._control is not None
             send(self._control, {"ticket": ticket, "expires": time.time() + TICKET_S,
                                  "grant": asdict(grant)})

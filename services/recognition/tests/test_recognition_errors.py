@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -37,6 +38,12 @@ def table_cloud(height: float = 0.6) -> np.ndarray:
     u, v = np.meshgrid(np.arange(W), np.arange(H))
     z = np.full((H, W), height, np.float32)
     return np.stack([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z], axis=2)
+
+
+def black_table_scene(height: float = 0.6) -> Any:
+    """``table_cloud`` with a black image, as the recognizer's scene arrays."""
+    return scene_arrays(brass.PointCloud(table_cloud(height), rgb=np.zeros((H, W, 3), np.uint8),
+                                         intrinsics=K))
 
 
 @pytest.fixture(scope="module")

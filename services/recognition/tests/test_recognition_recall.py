@@ -9,12 +9,10 @@ import numpy as np
 from brass_recognition.blending import ClusterEvidence
 from brass_recognition.config import DetectionConfig, FeatureConfig
 from brass_recognition.queries import cluster_queries
-from brass_recognition.recognizer import ClusterScores, Recognizer, _Hypothesis, scene_arrays
+from brass_recognition.recognizer import ClusterScores, Recognizer, _Hypothesis
 from brass_recognition.segmentation import cluster_pixels, find_table, object_pixels
 
-import brass
-
-from .test_recognition_errors import K, table_cloud, tiny_library
+from .test_recognition_errors import black_table_scene, tiny_library
 
 W, H, F = 640, 480, 525.0
 DOWN = np.array([0.0, 0.0, 1.0])   # the camera looks straight down onto the table
@@ -92,8 +90,7 @@ def test_a_small_object_gets_enough_dense_queries_for_ransac():
 def test_a_library_object_is_reported_once_per_scene():
     # the blue marker imposter taken for the black marker beside the real one
     recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
-    scene = scene_arrays(brass.PointCloud(table_cloud(0.6), rgb=np.zeros((48, 64, 3), np.uint8),
-                                          intrinsics=K))
+    scene = black_table_scene(0.6)
     mask = np.ones((48, 64), bool)
     real, lookalike = np.eye(4), np.eye(4)
     real[:3, 3] = [-0.1, 0.0, 0.63]

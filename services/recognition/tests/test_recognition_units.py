@@ -13,15 +13,13 @@ from brass_recognition.features import DenseSift, cell_pixels
 from brass_recognition.geometry import transform, voxel_groups
 from brass_recognition.model import Blending, FeatureModel
 from brass_recognition.pose import ransac_pose
-from brass_recognition.recognizer import Recognizer, _Hypothesis, scene_arrays
+from brass_recognition.recognizer import Recognizer, _Hypothesis
 from brass_recognition.timing import StepTimes
 from brass_recognition.verification import verify
 from brass_recognition.views import Camera
 from scipy.spatial.transform import Rotation
 
-import brass
-
-from .test_recognition_errors import K, table_cloud, tiny_library
+from .test_recognition_errors import K, black_table_scene, table_cloud, tiny_library
 
 
 def random_pose(seed: int) -> np.ndarray:
@@ -88,8 +86,7 @@ def test_voxel_groups_average_within_each_voxel():
 
 def test_a_hypothesis_floating_in_front_of_the_table_is_inconsistent():
     recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
-    scene = scene_arrays(brass.PointCloud(table_cloud(0.6), rgb=np.zeros((48, 64, 3), np.uint8),
-                                          intrinsics=K))
+    scene = black_table_scene(0.6)
     mask = np.ones((48, 64), bool)
     on_table, floating = np.eye(4), np.eye(4)
     on_table[2, 3] = 0.6 + 0.03     # the cube's near face on the table surface
