@@ -12,6 +12,7 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import pytest
 from test_datasets_platform import make_tree, transfer
 
@@ -22,6 +23,7 @@ from brass._local_transfer import (
     LocalTransfer,
     TransferUnavailable,
     _Channel,
+    _memory_file,
     close_all,
     receive,
     send,
@@ -88,6 +90,66 @@ def test_a_ticket_allows_only_its_own_operation_and_version(platform, tmp_path):
     finally:
         os.close(fd)
         push.close()
+
+
+def commit(channel: _Channel, description: bytes) -> dict[str, Any]:
+    fd = _memory_file(description)
+    try:
+        return channel.request({"op": "commit"}, [fd])
+    finally:
+        os.close(fd)
+
+
+BLOB = content_digest(b"alpha")
+
+
+@pytest.mark.parametrize("version, expected", [
+    (b"\xc1", "not msgpack"),
+    ({"files": [["a.txt", "b3-x", 1]]}, "expected a map with 'files'"),
+    ({"files": {"a.txt": ["b3-x"]}}, r"file 'a.txt': expected \[blob digest, size >= 0\]"),
+    ({"files": {"a.txt": [BLOB, -1]}}, r"file 'a.txt': expected \[blob digest, size >= 0\]"),
+    ({"files": {"a.txt": [content_digest(b"never stored"), 12]}}, "not in the object store"),
+    ({"files": {"a.txt": [BLOB, 99]}}, "differ from their blobs'"),
+    ({"files": {"../a.txt": [BLOB, 5]}}, r"\.\."),
+    ({"files": {"a.txt": [BLOB, 5]}, "message": "m" * 10_001}, "at most 10000 characters"),
+    ({"files": {"a.txt": [BLOB, 5]}, "public": "yes"}, "'public' must be true, false"),
+])
+def test_a_commit_over_the_socket_is_checked_and_makes_nothing_when_wrong(
+        platform, tmp_path, version, expected):
+    (tmp_path / "a.txt").write_bytes(b"alpha")
+    dataset = f"lab/commit_{content_digest(repr(version).encode())[-8:]}"  # one per case
+    push = channel(platform, dataset, {"mode": "push"})
+    try:
+        assert push.request({"op": "put"}, [os.open(tmp_path / "a.txt", os.O_RDONLY)])
+        raw = version if isinstance(version, bytes) else msgpack.packb(version)
+        with pytest.raises(brass.ValidationError, match=expected):
+            commit(push, raw)
+        with platform.http() as http:
+            assert http.get(f"/v1/datasets/{dataset}").status_code == 404  # no version
+        made = commit(push, msgpack.packb({"files": {"a.txt": [BLOB, 5]}, "message": "ok"}))
+        assert (made["dataset"], made["version"], made["files"]) == (dataset, 1, 1)
+    finally:
+        push.close()
+
+
+def test_a_commit_takes_one_descriptor_and_a_push_ticket(platform, tmp_path):
+    transfer(platform).push(make_tree(tmp_path / "v", {"x.txt": b"one"}), "lab/commit_rules")
+    description = msgpack.packb({"files": {"x.txt": [content_digest(b"one"), 3]}})
+    push = channel(platform, "lab/commit_rules", {"mode": "push"})
+    pull = channel(platform, "lab/commit_rules", {"mode": "pull"})
+    try:
+        with pytest.raises(brass.ValidationError, match="with 0 file descriptor"):
+            push.request({"op": "commit"}, [])
+        with pytest.raises(brass.ValidationError, match="'commit' with a pull ticket"):
+            commit(pull, description)
+        made = commit(push, description)
+        with platform.http() as http:
+            first, second = (http.get(f"/v1/datasets/lab/commit_rules/{v}").json()
+                             for v in (1, 2))
+        assert made["version"] == 2 and second["author"] == first["author"]  # the ticket's
+    finally:
+        push.close()
+        pull.close()
 
 
 def test_unknown_tickets_are_refused(platform):

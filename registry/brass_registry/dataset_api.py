@@ -43,7 +43,13 @@ from brass_gateway.calls import read_body
 
 from .blobs import BlobStore, Data, check_digest, missing, put_chunks
 from .dataset_access import DatasetAccess, NamespaceOwners
-from .datasets import DatasetVersion, FileEntry, FilesystemDatasetStore, diff_versions
+from .datasets import (
+    MAX_MESSAGE_CHARS,
+    DatasetVersion,
+    FileEntry,
+    FilesystemDatasetStore,
+    diff_versions,
+)
 from .identity import Action, Identity, authorize
 from .local_transfer import Grant
 
@@ -71,7 +77,7 @@ class ManifestFile(BaseModel):
 
 class NewVersion(BaseModel):
     files: dict[str, ManifestFile]
-    message: str = Field("", max_length=10_000)
+    message: str = Field("", max_length=MAX_MESSAGE_CHARS)
     public: bool | None = None
 
 

@@ -36,6 +36,7 @@ from .blobs import CHUNK, BlobStore, FilesystemBlobStore, blob_store_from_env, c
 from .deferred import pending
 
 MAX_COMMIT_ATTEMPTS = 200
+MAX_MESSAGE_CHARS = 10_000  # of a version's message
 CACHED_FILE_ENTRIES = 500_000  # versions are immutable: parsed manifests are kept this long
 
 

@@ -5,7 +5,9 @@ The protocol, and why it is safe, are described in ``brass._local_transfer`` (th
 A gateway process grants tickets over HTTP, after the usual access checks. Each ticket
 says what its connections may do:
 
-- a push ticket lets them store blobs (what ``POST /v1/blobs`` allows);
+- a push ticket lets them store blobs (what ``POST /v1/blobs`` allows), and make a version
+  of its dataset from stored blobs (``POST /v1/datasets/{ns}/{name}/versions``, the write
+  access checked when the ticket was granted);
 - a pull ticket lets them read the blobs of one dataset version.
 
 The sockets are served by a process of their own, ``python -m brass_registry.local_transfer``.
@@ -40,6 +42,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import msgpack
+
 from brass._digest import CHUNK, ContentHash
 from brass._exceptions import (
     BrassError,
@@ -50,14 +54,17 @@ from brass._exceptions import (
     ValidationError,
 )
 from brass._local_transfer import close_all, receive, send
+from brass._references import DatasetRef
 
 from .blobs import BlobStore, blob_store_from_env, check_digest, corrupt, missing_blob
+from .datasets import MAX_MESSAGE_CHARS, FileEntry, FilesystemDatasetStore
 from .processes import die_with_parent
 
 log = logging.getLogger("brass.transfer")
 TICKET_S = 60.0          # a ticket opens connections for this long
 MAX_CONNECTIONS = 16     # served at once by one gateway's transfer process
 SUN_PATH_MAX = 100       # AF_UNIX paths are at most 107 bytes
+MAX_VERSION_BYTES = 256 * 1024 * 1024  # a commit's description (the gateway's body limit)
 
 
 @dataclass(frozen=True)
@@ -307,15 +314,30 @@ class _Connection:
                 raise NotFound(f"{len(foreign)} blob(s) are not files of {where}, e.g. "
                                f"{foreign[:3]}")
             return {"sizes": [self._fetch(d, fd, where) for d, fd in zip(digests, fds)]}
+        if op == "commit" and grant.mode == "push":
+            if len(fds) != 1:
+                raise ValidationError(f"transfer socket: 'commit' with {len(fds)} file "
+                                      "descriptor(s); expected one, of the version's file")
+            return self._commit(fds[0], grant)
         raise ValidationError(f"transfer socket: operation {op!r} with a {grant.mode} "
-                              "ticket; expected 'put' (push) or 'get' (pull)")
+                              "ticket; expected 'put' or 'commit' (push), or 'get' (pull)")
+
+    def _commit(self, fd: int, grant: Grant) -> dict[str, Any]:
+        """The version described by the msgpack in ``fd``, made as the HTTP route makes it."""
+        size = _regular_size(fd, "commit")
+        if size > MAX_VERSION_BYTES:
+            raise PayloadTooLarge(f"commit: a version description of {size} bytes is over "
+                                  f"the limit of {MAX_VERSION_BYTES} bytes")
+        view, done = memoryview(bytearray(size)), 0
+        while done < size and (n := os.preadv(fd, [view[done:]], done)):
+            done += n
+        files, message, public = _new_version(view[:done])
+        store = FilesystemDatasetStore(self.datasets_root, self.blobs)
+        made = store.create_version(grant.dataset, files, message, grant.identity, public)
+        return {"dataset": made.qualified_name, **made.summary()}
 
     def _blobs_of_version(self) -> frozenset[str]:
         if self._version_blobs is None:
-            from brass._references import DatasetRef
-
-            from .datasets import FilesystemDatasetStore
-
             assert self.grant is not None
             store = FilesystemDatasetStore(self.datasets_root, self.blobs)
             version = store.resolve(DatasetRef.parse(f"{self.grant.dataset}@"
@@ -379,6 +401,32 @@ class _Connection:
             return _copy(source, fd, size)
         finally:
             os.close(source)
+
+
+def _new_version(data: memoryview) -> tuple[dict[str, Any], str, bool | None]:
+    """The files, message and public flag of a commit's msgpack, checked as the HTTP
+    route's model checks them (paths and digests are checked by ``create_version``)."""
+    try:
+        body = msgpack.unpackb(data)
+    except (ValueError, msgpack.ExtraData) as exc:
+        raise ValidationError(f"commit: the version's file is not msgpack ({exc})") from None
+    files = body.get("files") if isinstance(body, dict) else None
+    if not isinstance(files, dict):
+        raise ValidationError("commit: expected a map with 'files': {path: [blob, size]}")
+    entries = {}
+    for path, entry in files.items():
+        if not (isinstance(path, str) and isinstance(entry, list) and len(entry) == 2
+                and isinstance(entry[0], str) and type(entry[1]) is int and entry[1] >= 0):
+            raise ValidationError(f"commit: file {str(path)[:200]!r}: expected [blob digest, "
+                                  f"size >= 0], got {str(entry)[:200]}")
+        entries[path] = FileEntry(entry[0], entry[1])
+    message, public = body.get("message", ""), body.get("public")
+    if not isinstance(message, str) or len(message) > MAX_MESSAGE_CHARS:
+        raise ValidationError(f"commit: 'message' must be a string of at most "
+                              f"{MAX_MESSAGE_CHARS} characters")
+    if public is not None and not isinstance(public, bool):
+        raise ValidationError(f"commit: 'public' must be true, false or absent, not {public!r}")
+    return entries, message, public
 
 
 def _regular_size(fd: int, what: str) -> int:

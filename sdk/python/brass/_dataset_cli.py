@@ -46,7 +46,9 @@ BATCH_FILES = 1000
 LARGE_FILE = 16 * 1024 * 1024    # sent or fetched alone, streamed
 MISSING_QUERY = 10_000           # digests per "which are missing?" request
 LOCAL_BATCH_BYTES = 64 * 1024 * 1024  # files per message over the transfer socket
-THREADS = 2
+THREADS = 2                      # HTTP requests at once
+LOCAL_THREADS = 3                # transfer-socket connections at once: one more than the
+                                 # cores here, so that no child waits on its client's turn
 T = TypeVar("T")
 
 
@@ -189,15 +191,16 @@ class _NoBar:
         pass
 
 
-def _run_all(tasks: list[Callable[[], T]], on_done: Callable[[T], None]) -> None:
-    """Run ``tasks`` on THREADS threads, calling ``on_done`` (in this thread) with each
+def _run_all(tasks: list[Callable[[], T]], on_done: Callable[[T], None],
+             threads: int = THREADS) -> None:
+    """Run ``tasks`` on ``threads`` threads, calling ``on_done`` (in this thread) with each
     result; the first error stops what has not started and is raised."""
-    pool = ThreadPoolExecutor(THREADS)
+    pool = ThreadPoolExecutor(threads)
     pending: set[Future[T]] = set()
     queue = list(reversed(tasks))
     try:
         while queue or pending:
-            while queue and len(pending) < THREADS * 2:
+            while queue and len(pending) < threads * 2:
                 pending.add(pool.submit(queue.pop()))
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
@@ -297,21 +300,27 @@ class DatasetTransfer:
                 bar.update(sum(f.size for f in group.files))
                 if on_batch is not None:
                     on_batch(group.uploaded_bytes)
-            tasks: list[Callable[[], _Pushed]]
             try:
                 if self._open_local(ref, "push"):
-                    tasks = [partial(self._put_local, g)
-                             for g in _batches(items, LOCAL_BATCH_BYTES, MAX_FDS)]
+                    assert self.local is not None
+                    _run_all([partial(self._put_local, g)
+                              for g in _batches(items, LOCAL_BATCH_BYTES, MAX_FDS)],
+                             landed, LOCAL_THREADS)
+                    made = self.local.commit({  # no HTTP, JSON or pydantic on the way
+                        "files": {p: [files[p].digest, files[p].size] for p in tree},
+                        "message": message, "public": public})
                 else:
-                    tasks = [partial(self._push_group, ref, g) for g in _batches(items)]
-                _run_all(tasks, landed)
+                    _run_all([partial(self._push_group, ref, g) for g in _batches(items)],
+                             landed)
+                    body: dict[str, Any] = {"files": {p: {"blob": files[p].digest,
+                                                          "size": files[p].size}
+                                                      for p in tree}, "message": message}
+                    if public is not None:
+                        body["public"] = public
+                    made = self._json("POST",
+                                      f"/v1/datasets/{ref.namespace}/{ref.name}/versions", body)
             finally:
                 self.close()
-        body: dict[str, Any] = {"files": {p: {"blob": files[p].digest, "size": files[p].size}
-                                          for p in tree}, "message": message}
-        if public is not None:
-            body["public"] = public
-        made = self._json("POST", f"/v1/datasets/{ref.namespace}/{ref.name}/versions", body)
         report.version = made["version"]
         report.skipped_blobs = max(0, len({f.digest for f in files.values()})
                                    - report.uploaded_blobs)
@@ -377,7 +386,7 @@ class DatasetTransfer:
                      else partial(self._fetch_batch, base, b) for b in _batches(needed)]
         with self._bar(sum(sizes.values()), "pulling") as bar:
             try:
-                _run_all(tasks, bar.update)
+                _run_all(tasks, bar.update, THREADS if self.local is None else LOCAL_THREADS)
             finally:
                 self.close()
         for paths in wanted.values():

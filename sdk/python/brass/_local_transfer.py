@@ -21,6 +21,10 @@ The server is ``brass_registry.local_transfer``. Messages are msgpack maps, one 
   false when the store held that content already;
 - ``{"op": "get", "blobs": [digest, ...]}`` with n descriptors of files opened for
   writing is answered by ``{"sizes": [...]}``: each file receives its blob, verified first;
+- ``{"op": "commit"}`` (push) with the descriptor of one file holding the new version's
+  msgpack ``{"files": {path: [digest, size]}, "message": str, "public": bool | None}`` is
+  answered as ``POST /v1/datasets/{ns}/{name}/versions`` is. The manifest goes in a file
+  because one datagram is small, and a push of 10,000 files makes one of a megabyte;
 - an error is answered by ``{"error": {...}}`` (``BrassError.to_wire()``), and the
   connection stays usable.
 """
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import os
 import socket
+import tempfile
 import threading
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -186,11 +191,37 @@ class LocalTransfer:
             close_all(fds)
         return [int(s) for s in answer["sizes"]]
 
+    def commit(self, version: dict[str, Any]) -> dict[str, Any]:
+        """Make the pushed version (``files``, ``message``, ``public``) from blobs stored
+        already: the answer of ``POST /v1/datasets/{ns}/{name}/versions``."""
+        fd = _memory_file(msgpack.packb(version))
+        try:
+            return self._channel().request({"op": "commit"}, [fd])
+        finally:
+            os.close(fd)
+
     def close(self) -> None:
         with self._lock:
             channels, self._all = self._all, []
         for channel in channels:
             channel.close()
+
+
+def _memory_file(data: bytes) -> int:
+    """A descriptor of an unnamed file holding ``data`` (in memory where the system can)."""
+    if hasattr(os, "memfd_create"):
+        fd = os.memfd_create("brass-version", os.MFD_CLOEXEC)
+    else:  # an unlinked temporary file
+        with tempfile.TemporaryFile() as unnamed:
+            fd = os.dup(unnamed.fileno())
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
 
 
 def _open_all(paths: Sequence[str | Path], flags: int) -> list[int]:
