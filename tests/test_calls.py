@@ -4,6 +4,7 @@ error path of the core issue (404, 422, 400, 413, 500, 503, 504)."""
 from __future__ import annotations
 
 import json
+import os
 
 import msgpack
 import numpy as np
@@ -12,6 +13,7 @@ from brass_test_services import Echo, Failing
 
 import brass
 from brass._codec import Encoding, encode_binary
+from brass._payloads import default_payload_dir
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +64,26 @@ def test_large_cloud_travels_out_of_band(echo):
     replies = [c for c in commands if "XADD" in c and "brass:replies:" in c]
     assert requests and "body_ref" in requests[-1] and len(requests[-1]) < 2000
     assert replies and len(replies[-1]) < 2000  # the stream carried control only
+
+
+def test_large_calls_reuse_the_files_of_earlier_ones_and_return_only_their_own(echo):
+    """The gateway keeps a large call's body and reply files for the next calls to the same
+    service version (brass_gateway.payload_pool): each is written over and cut to size, so
+    a smaller cloud after a larger one comes back exactly as it went."""
+    service = echo.connect("brass://test/echo")
+    clouds = [organized_cloud(480, 640, seed=2), organized_cloud(240, 320, seed=3),
+              organized_cloud(480, 640, seed=4)]
+    with echo.redis_commands() as commands:
+        for cloud in clouds:
+            assert service.echo_cloud(cloud, "again")[0] == cloud
+    requests = [c for c in commands if c.startswith("XADD brass:stream:test/echo@1.0.0")]
+    assert len(requests) == 3 and all("body_kept" in r for r in requests)
+    assert all("reply_into" in r for r in requests[1:])  # the reply file offered back
+    payloads = default_payload_dir(echo.home)
+    kept = [n for n in os.listdir(payloads) if n.startswith(".kept-")]
+    assert 0 < len(kept) <= 4  # two of each kind for this service version at most
+    verbose = echo.connect("brass://test/echo", encoding="verbose")
+    assert verbose.echo_cloud(clouds[1], "verbose")[0] == clouds[1]  # re-encoded both ways
 
 
 def test_curl_style_json_with_nested_lists(echo):

@@ -76,11 +76,13 @@ def _declared_length(request: Request, limit: int) -> int | None:
     return int(declared)
 
 
-async def read_body_to_payload(state: GatewayState, request: Request) -> tuple[Any, str]:
+async def read_body_to_payload(state: GatewayState, request: Request,
+                               reuse: str | None = None) -> tuple[Any, str]:
     """A large binary body written to the payload store as it arrives (no joined copy in
-    memory), then mapped back for validation: the worker reads the very same file."""
+    memory; over the kept file ``reuse`` if given), then mapped back for validation: the
+    worker reads the very same file."""
     limit = state.settings.max_body_bytes
-    writer = state.payloads.create()  # type: ignore[attr-defined]
+    writer = state.payloads.create(reuse)  # type: ignore[attr-defined]
     try:
         async for chunk in request.stream():
             if writer.size + len(chunk) > limit:
@@ -213,7 +215,8 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     answer = reply_encoding(request, sent)
     body_ref = None
     if not ros.body and _streams_to_payload(state, request, sent):
-        body, body_ref = await read_body_to_payload(state, request)
+        body, body_ref = await read_body_to_payload(
+            state, request, _kept(state, manifest, "request"))
     else:
         body = await read_body(request, state.settings.max_body_bytes)
     try:
@@ -223,6 +226,14 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
         if body_ref is not None:
             state.payloads.delete(body_ref)
         raise
+
+
+def _kept(state: GatewayState, manifest: ServiceManifest, kind: str) -> str | None:
+    """A kept payload file of this service version to write over, if the pool has one."""
+    if state.pool is None:
+        return None
+    kept = state.pool.take(f"{manifest.qualified_name}@{manifest.version}", kind)
+    return kept[0] if kept else None
 
 
 async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: bool,
@@ -256,10 +267,10 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
               _keys.F_CALL_AS: await state.call_credential(identity, deadline_ms, chain)}
     if chosen_id or mode == "job":
         fields[_keys.F_MAY_REPEAT] = "1"  # the worker checks it was not answered already
+    if body_ref is None and len(forward) > INLINE_LIMIT:
+        body_ref = state.payloads.put_parts([forward], _kept(state, manifest, "request"))
     if body_ref is not None:
         fields[_keys.F_BODY_REF] = body_ref
-    elif len(forward) > INLINE_LIMIT:
-        fields[_keys.F_BODY_REF] = state.payloads.put(forward)
     else:
         fields[_keys.F_BODY] = forward
     del forward
@@ -268,10 +279,27 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
     if mode == "job":
         return await _submit_job(state, service, spec.name, rid, fields, identity, headers,
                                  answer)
-    reply = await state.broker.call(service, rid, fields, timeout_s)
+    pool, offered = state.pool, None
+    if pool is not None:  # this call's files are kept for the next calls to the service
+        if body_ref is not None:
+            fields[_keys.F_BODY_KEPT] = "1"
+        offered = pool.take(service, "reply")
+        if offered is not None:
+            fields[_keys.F_REPLY_INTO] = offered[0]
+    try:
+        reply = await state.broker.call(service, rid, fields, timeout_s)
+    except BaseException:
+        if offered is not None:  # a worker taking it later writes a new file instead
+            state.payloads.discard(offered[0])  # type: ignore[attr-defined]
+        raise  # the body's file is deleted by _call
+    if pool is not None:
+        if body_ref is not None:
+            pool.give(service, "request", body_ref)
+        if offered is not None and state.payloads.holds(offered[0]):  # type: ignore[attr-defined]
+            pool.give_kept(service, "reply", *offered)  # the reply did not need it
     if ros.reply:
         return ros.respond(_reply_response(state, reply, Encoding.BINARY, headers), spec)
-    return _reply_response(state, reply, answer, headers)
+    return _reply_response(state, reply, answer, headers, service)
 
 
 async def _run_pipeline(state: GatewayState, manifest: ServiceManifest, rid: str,
@@ -316,12 +344,19 @@ def _timeout(state: GatewayState, request: Request, tree: dict[str, Any],
 
 
 def _reply_response(state: GatewayState, reply: Reply, answer: Encoding,
-                    headers: dict[str, str]) -> Response:
+                    headers: dict[str, str], service: str = "") -> Response:
+    """The HTTP response for ``reply``. A reply in a payload file is sent from the file's
+    mapping; with ``service`` (the body goes out as it came) the file is kept for that
+    service's next reply once the response is written."""
     body: Any = reply.body
     if reply.body_ref:
-        # Sent from the mapping itself: the file is unlinked now, and its pages live on
-        # until the response has been written.
         mapped = state.payloads.get(reply.body_ref)
+        if (service and state.pool is not None and answer is Encoding.BINARY
+                and reply.status < 400 and not isinstance(mapped, bytes)):
+            return _KeptReply(memoryview(mapped), state, service, reply.body_ref,
+                              status_code=reply.status, media_type=answer.value,
+                              headers=headers)
+        # Unlinked now: its pages live on until the response has been written.
         body = memoryview(mapped) if not isinstance(mapped, bytes) else mapped
         state.payloads.delete(reply.body_ref)
     if answer is Encoding.VERBOSE:
@@ -332,6 +367,30 @@ def _reply_response(state: GatewayState, reply: Reply, answer: Encoding,
     elif reply.status >= 400:
         headers.update(_error_headers(decode_binary(body)))
     return Response(body, status_code=reply.status, media_type=answer.value, headers=headers)
+
+
+class _KeptReply(Response):
+    """A reply sent from the mapping of its payload file; written, the file goes to the
+    pool. If the server still holds the buffer, the file is deleted instead (its pages are
+    freed with the buffer)."""
+
+    def __init__(self, view: memoryview, state: GatewayState, service: str, ref: str,
+                 **kwargs: Any) -> None:
+        super().__init__(view, **kwargs)
+        self._state, self._service, self._ref = state, service, ref
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        try:
+            await super().__call__(scope, receive, send)
+        finally:
+            view, self.body = self.body, b""
+            try:
+                view.release()  # type: ignore[union-attr]
+            except BufferError:
+                self._state.payloads.delete(self._ref)
+            else:
+                assert self._state.pool is not None
+                self._state.pool.give(self._service, "reply", self._ref)
 
 
 def _error_headers(tree: Any) -> dict[str, str]:

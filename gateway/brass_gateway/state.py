@@ -26,6 +26,7 @@ from .broker import Broker
 from .limits import Limits
 from .logs import AccessLog
 from .metrics import GatewayMetrics
+from .payload_pool import PayloadPool
 from .settings import GatewaySettings
 
 
@@ -42,6 +43,7 @@ class GatewayState:
     access_log: AccessLog = field(default_factory=AccessLog)
     limits: Limits | None = None
     call_secret: bytes | None = None
+    pool: PayloadPool | None = None  # payload files kept for reuse (file payloads only)
     _materializer: Any = None
     _transfer: Any = None
 
@@ -74,8 +76,12 @@ class GatewayState:
     def close(self) -> None:
         if self._transfer is not None:
             self._transfer.close()
+        if self.pool is not None:
+            self.pool.close()
 
     def __post_init__(self) -> None:
+        if self.pool is None and isinstance(self.payloads, FilePayloadStore):
+            self.pool = PayloadPool(self.payloads)
         if self.limits is None:
             self.limits = Limits(self.settings.rate_per_s, self.settings.rate_burst,
                                  self.settings.max_queue)

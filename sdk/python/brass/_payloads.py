@@ -5,10 +5,18 @@ reference, so the broker stream carries control only.
 when gateway and worker share a host, a shared volume in compose); readers map the file, so
 arrays decode without a copy. ``RedisPayloadStore`` is the fallback when they share nothing
 but Redis.
+
+Files are reused. In memory, writing 4.6 MB into a new file costs 1.4 ms here, most of it
+allocating and zeroing pages, where writing over pages a file has already costs 0.45 ms; a
+call with a large body and a large reply writes two. So a payload that is done with can be
+``keep``-ed: hidden under a new random name, for ``create(reuse=name)`` to write the next
+payload into. Who may reuse what is the gateway's choice (``brass_gateway.payload_pool``):
+a file only ever serves one service version's calls, whose workers see all of them anyway.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import mmap
 import os
@@ -27,7 +35,7 @@ IOV_MAX = 1024
 class PayloadStore(Protocol):
     def put(self, data: bytes | memoryview) -> str: ...
 
-    def put_parts(self, parts: list[bytes | memoryview]) -> str: ...
+    def put_parts(self, parts: list[bytes | memoryview], reuse: str | None = None) -> str: ...
 
     def get(self, ref: str) -> bytes | mmap.mmap: ...
 
@@ -44,15 +52,40 @@ class FilePayloadStore:
     def put(self, data: bytes | memoryview) -> str:
         return self.put_parts([data])
 
-    def put_parts(self, parts: list[bytes | memoryview]) -> str:
-        """Store the concatenation of ``parts`` without joining them in memory first."""
-        writer = self.create()
+    def put_parts(self, parts: list[bytes | memoryview], reuse: str | None = None) -> str:
+        """Store the concatenation of ``parts`` without joining them in memory first (into
+        the kept file ``reuse`` if it can)."""
+        writer = self.create(reuse)
         writer.write_parts(parts)
         return writer.finish()
 
-    def create(self) -> PayloadWriter:
-        """A payload written piece by piece (a request body as it arrives)."""
-        return PayloadWriter(self.directory)
+    def create(self, reuse: str | None = None) -> PayloadWriter:
+        """A payload written piece by piece (a request body as it arrives), over the pages
+        of the kept file ``reuse`` when it is there and this process may write it."""
+        return PayloadWriter(self.directory, reuse)
+
+    def keep(self, ref: str) -> tuple[str, int] | None:
+        """Hide the finished payload ``ref`` for reuse: its new name and size, or None if
+        it is gone. Whoever reads it must be done with it."""
+        path = self._path(ref)
+        name = f".kept-{secrets.token_hex(16)}"
+        try:
+            size = path.stat().st_size
+            os.rename(path, self.directory / name)
+        except FileNotFoundError:
+            return None
+        return name, size
+
+    def discard(self, name: str) -> None:
+        """Delete a kept file (``keep``'s name)."""
+        if not (name.startswith(".kept-") and name[6:].isalnum()):
+            raise KeyError(f"kept payload name {name!r} is not valid")
+        with contextlib.suppress(FileNotFoundError):
+            (self.directory / name).unlink()
+
+    def holds(self, name: str) -> bool:
+        """Whether the kept file ``name`` is still there (not taken by a writer)."""
+        return (self.directory / name).exists()
 
     def _path(self, ref: str) -> Path:
         if not ref.isalnum():
@@ -88,16 +121,33 @@ class FilePayloadStore:
 
 
 class PayloadWriter:
-    """A payload file being written; ``finish`` makes it visible under its id."""
+    """A payload file being written; ``finish`` makes it visible under its id. Written over
+    a kept file (``reuse``), it is cut to what was written when finished."""
 
-    def __init__(self, directory: Path) -> None:
+    def __init__(self, directory: Path, reuse: str | None = None) -> None:
         self.ref = secrets.token_hex(16)
         self.directory = directory
         self.tmp = directory / f".{self.ref}.tmp"
+        self.size = 0
+        self.reused = False
+        if reuse is not None and reuse.startswith(".kept-") and reuse[6:].isalnum():
+            try:
+                os.rename(directory / reuse, self.tmp)
+            except FileNotFoundError:
+                pass  # taken or removed meanwhile: a new file
+            else:
+                try:
+                    self.fd = os.open(self.tmp, os.O_WRONLY)  # not truncated: pages kept
+                    self.reused = True
+                    return
+                except PermissionError:  # another user's: removed, and a new file instead
+                    with contextlib.suppress(OSError):
+                        self.tmp.unlink()
+                    self.ref = secrets.token_hex(16)
+                    self.tmp = directory / f".{self.ref}.tmp"
         # Group-readable: workers running as other users of the platform's worker group
         # read it; the folder (0700, or group write-only) keeps everyone else out.
         self.fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o640)
-        self.size = 0
 
     def write_parts(self, parts: list[bytes | memoryview]) -> None:
         pending = [memoryview(p).cast("B") for p in parts if len(p)]
@@ -111,6 +161,8 @@ class PayloadWriter:
                 pending[0] = pending[0][written:]
 
     def finish(self) -> str:
+        if self.reused:
+            os.ftruncate(self.fd, self.size)  # nothing of the old content stays
         os.close(self.fd)
         os.replace(self.tmp, self.directory / self.ref)
         return self.ref
@@ -131,7 +183,7 @@ class RedisPayloadStore:
         self.redis.set(_keys.payload(ref), bytes(data), ex=PAYLOAD_TTL_S)  # type: ignore[attr-defined]
         return ref
 
-    def put_parts(self, parts: list[bytes | memoryview]) -> str:
+    def put_parts(self, parts: list[bytes | memoryview], reuse: str | None = None) -> str:
         return self.put(b"".join(parts))
 
     def get(self, ref: str) -> bytes:

@@ -486,11 +486,15 @@ class Worker:
         ref, encoded = "", b""
         keep = fields.get(_keys.F_KEEP_REPLY) == b"1" and status == 200
         if reply_to and (keep or sum(len(p) for p in parts) > INLINE_LIMIT):
-            ref = self.payloads.put_parts(parts)  # written as they are: no joined copy
+            # written as they are (no joined copy), over the file the gateway offers
+            ref = self.payloads.put_parts(
+                parts, fields.get(_keys.F_REPLY_INTO, b"").decode() or None)
         else:
             encoded = b"".join(parts)
         state = ("succeeded" if status == 200 else "cancelled" if status == 499 else "failed")
-        body_ref = fields.get(_keys.F_BODY_REF)
+        # answered, the body's file is deleted, unless the gateway keeps it for reuse
+        body_ref = (fields.get(_keys.F_BODY_REF)
+                    if fields.get(_keys.F_BODY_KEPT) != b"1" else None)
         return _Finish(entry_id, rid,
                        [_keys.done(self.config.service, rid), self.stream,
                         reply_to or self.stream, job_key or self.stream],
