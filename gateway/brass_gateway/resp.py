@@ -11,9 +11,10 @@ from __future__ import annotations
 import asyncio
 from collections import deque
 from typing import Any
-from urllib.parse import parse_qs, unquote, urlparse
 
 import hiredis
+
+from brass._resp import RedisAddress
 
 
 class RedisConnectionLost(ConnectionError):
@@ -32,22 +33,14 @@ class RespConnection(asyncio.Protocol):
     @classmethod
     async def open(cls, url: str) -> RespConnection:
         """Connect to ``redis://[:password@]host:port/db`` or ``unix:///path?db=N``."""
-        parsed = urlparse(url)
+        address = RedisAddress.parse(url)
         loop = asyncio.get_running_loop()
-        if parsed.scheme == "unix":
-            _, connection = await loop.create_unix_connection(cls, unquote(parsed.path))
-            db = parse_qs(parsed.query).get("db", ["0"])[0]
-        elif parsed.scheme == "redis":
-            _, connection = await loop.create_connection(cls, parsed.hostname or "127.0.0.1",
-                                                         parsed.port or 6379)
-            db = (parsed.path or "/0").lstrip("/") or "0"
+        if address.unix_path is not None:
+            _, connection = await loop.create_unix_connection(cls, address.unix_path)
         else:
-            raise ValueError(f"redis URL {url!r}: expected redis:// or unix://")
-        if parsed.password:
-            user = [unquote(parsed.username)] if parsed.username else []
-            await connection.execute("AUTH", *user, unquote(parsed.password))
-        if db != "0":
-            await connection.execute("SELECT", db)
+            _, connection = await loop.create_connection(cls, address.host, address.port)
+        for command in address.handshake():
+            await connection.execute(*command)
         return connection
 
     # -- asyncio.Protocol

@@ -42,12 +42,14 @@ from ._payloads import INLINE_LIMIT, FilePayloadStore, PayloadStore, RedisPayloa
 from ._peer import CallOrigin, GatewayPeerCaller, PeerCaller
 from ._references import ServiceRef
 from ._resources import DataResource, WritableResource
+from ._resp import RespClient
 from ._service import MethodSpec, Service, method_specs, startup_methods
 
 log = logging.getLogger("brass.worker")
 FAST_CALL_S = 0.002
 FLUSH_AFTER_S = 0.001
 BROKER_LOST_EXIT_S = 10.0
+BLOCK_S = 1.0  # a read waits this long for requests before the loop looks around again
 
 # Answered entries are deleted, so a stream's length is its queue depth (waiting + running).
 # KEYS: done, stream, reply stream, job hash; "none" is the stream again (every key named must
@@ -146,6 +148,8 @@ class Worker:
 
         self.config = config
         self.redis = redis or redis_lib.Redis.from_url(config.redis_url)
+        # the hot loop's round trips (replies written, requests read); redis-py elsewhere
+        self.broker = RespClient(config.redis_url, timeout_s=BLOCK_S + 10)
         self.stream = _keys.stream(config.service)
         self.ref = ServiceRef.parse(config.service)
         self.cls = load_service_class(config.entry)
@@ -183,7 +187,7 @@ class Worker:
                     entries = self._flush(ready, then_read=True)
                     ready = []
                     broker_lost_since = None
-                except redis_lib.ConnectionError:
+                except (redis_lib.ConnectionError, ConnectionError):
                     broker_lost_since = broker_lost_since or time.monotonic()
                     if time.monotonic() - broker_lost_since > BROKER_LOST_EXIT_S:
                         log.error("broker unreachable for %.0f s; exiting", BROKER_LOST_EXIT_S)
@@ -195,7 +199,7 @@ class Worker:
                 if entries:
                     ready += self.handle_batch(entries)
         finally:
-            with contextlib.suppress(redis_lib.RedisError):
+            with contextlib.suppress(redis_lib.RedisError, ConnectionError):
                 self._flush(ready)
                 self.redis.zrem(_keys.workers(self.config.service), self.config.worker_id)
 
@@ -509,23 +513,27 @@ class Worker:
         with ``then_read``, wait for the next requests: all in one round trip."""
         if not ready and not then_read:
             return []
-        pipe = self.redis.pipeline(transaction=False)
-        for finish in ready:
-            pipe.evalsha(self.finish_sha, len(finish.keys), *finish.keys, *finish.args)
+        import redis as redis_lib
+
+        commands: list[tuple[Any, ...]] = [
+            ("EVALSHA", self.finish_sha, len(f.keys), *f.keys, *f.args) for f in ready]
         if then_read:
-            pipe.xreadgroup(_keys.GROUP, self.config.worker_id, {self.stream: ">"},
-                            count=self._read_count(), block=1000)
-        results = pipe.execute(raise_on_error=False)
+            commands.append(("XREADGROUP", "GROUP", _keys.GROUP, self.config.worker_id,
+                             "COUNT", self._read_count(), "BLOCK", int(BLOCK_S * 1000),
+                             "STREAMS", self.stream, ">"))
+        results = self.broker.execute(commands)  # one round trip, no redis-py on the way
         read = results.pop() if then_read else None
         if isinstance(read, Exception):
-            raise read
+            raise redis_lib.ResponseError(str(read))
         if any(_is_noscript(r) for r in results):  # the broker restarted and forgot it
             self.finish_sha = self.redis.script_load(_FINISH)
             self._flush([f for f, r in zip(ready, results) if _is_noscript(r)])
         self._after_flush(ready, results)
         self.inflight = [e for e in self.inflight if e not in {f.entry_id.decode()
                                                                for f in ready}]
-        return [e for _, entries in read for e in entries] if read else []  # type: ignore
+        # [[stream, [[id, [field, value, ...]], ...]]], or None when the block timed out
+        return [(entry_id, dict(zip(flat[::2], flat[1::2])))
+                for _, entries in read or [] for entry_id, flat in entries if flat]
 
     def _after_flush(self, ready: list[_Finish], results: list[Any]) -> None:
         for finish, result in zip(ready, results):
