@@ -5,7 +5,9 @@ with uvloop and httptools, one worker, no access log) and an embedded Brass plat
 (``brass up --no-bundled`` in a temporary ``BRASS_HOME``) with the ``Echo`` service of
 ``bench_services.py`` loaded at one replica. It then measures, for both:
 
-* latency: sequential calls over one persistent ``httpx.Client`` after a warm-up, p50/p99, for
+* latency: sequential calls over one persistent ``httpx.Client`` after a warm-up, p50/p99, in
+  five rounds that alternate the baseline and Brass (so that the machine's drift during the
+  run weighs on both alike), for
   a small JSON value and for a 640×480 organized colored point cloud (xyz float32 + rgb
   uint8: 4.6 MB binary, 6.1 MB verbose; the issue's "≈4.9 MB"), each in the verbose (JSON,
   base64 arrays) and the binary (msgpack) encoding. The baseline parses and re-serializes
@@ -53,6 +55,7 @@ from brass._codec import Encoding, decode, encode_binary, encode_verbose
 HERE = Path(__file__).resolve().parent
 SERVICE = "bench/echo@1.0.0"
 CALLS = "/v1/services/bench/echo/1.0.0"
+ROUNDS = 5  # latency is measured in rounds that alternate the baseline and Brass
 SMALL = {"robot": "arm-1", "joints": [0.0, -1.57, 1.2, 0.0, 0.4, 3.14], "gripper": True}
 WRK_LUA = """wrk.method = "POST"
 wrk.body = [==[%(body)s]==]
@@ -106,7 +109,7 @@ def make_cases(quick: bool) -> list[Case]:
                              intrinsics=brass.CameraIntrinsics(640, 480, 525, 525, 320, 240))
     small, large = {"value": SMALL}, {"point_cloud": cloud}
     large_wire = {"point_cloud": brass.PointCloud.to_wire(cloud)}
-    n_small, n_large = (60, 10) if quick else (300, 40)
+    n_small, n_large = (60, 10) if quick else (1000, 60)
     return [
         Case("small verbose", "echo", Encoding.VERBOSE.value,
              encode_verbose({"inputs": small}), small, n_small, 30),
@@ -129,12 +132,16 @@ def echoed(response: httpx.Response, case: Case, key: str) -> bool:
     return bool(got == case.inputs)
 
 
-def latencies(url: str, case: Case, headers: dict[str, str], key: str, label: str) -> list[float]:
-    """Milliseconds of each of ``case.calls`` sequential calls, after ``case.warmup``."""
+def latencies(url: str, case: Case, headers: dict[str, str], key: str, label: str,
+              calls: int | None = None, warmup: int | None = None) -> list[float]:
+    """Milliseconds of each of ``calls`` (default ``case.calls``) sequential calls, after
+    ``warmup`` (default ``case.warmup``)."""
     headers = {**headers, "content-type": case.media, "accept": case.media}
+    calls = case.calls if calls is None else calls
+    warmup = case.warmup if warmup is None else warmup
     times = []
     with httpx.Client(timeout=120, headers=headers) as client:
-        for i in tqdm(range(case.warmup + case.calls), desc=f"{label:8s} {case.name}",
+        for i in tqdm(range(warmup + calls), desc=f"{label:8s} {case.name}",
                       unit="call", file=sys.stderr, leave=False):
             started = time.perf_counter()
             response = client.post(url, content=case.body)
@@ -144,8 +151,24 @@ def latencies(url: str, case: Case, headers: dict[str, str], key: str, label: st
                                    f"{response.text[:300]}")
             if i == 0 and not echoed(response, case, key):
                 raise RuntimeError(f"{label} {case.name}: the reply is not the input")
-            if i >= case.warmup:
+            if i >= warmup:
                 times.append(elapsed)
+    return times
+
+
+def alternated(targets: dict[str, tuple[str, dict[str, str], str]],
+               case: Case) -> dict[str, list[float]]:
+    """``latencies`` of each target (label -> url, headers, key) in ROUNDS rounds that
+    alternate the targets and their order, so that drift in the machine's speed during a
+    run (other work, the host) weighs on each alike: the first round warms up fully, the
+    later ones with a few calls on their new connection."""
+    times: dict[str, list[float]] = {label: [] for label in targets}
+    labels = list(targets)
+    for round_ in range(ROUNDS):
+        for label in labels if round_ % 2 == 0 else labels[::-1]:
+            url, headers, key = targets[label]
+            times[label] += latencies(url, case, headers, key, label, case.calls // ROUNDS,
+                                      case.warmup if round_ == 0 else max(1, case.warmup // 10))
     return times
 
 
@@ -226,7 +249,8 @@ def environment(cases: list[Case], seconds: int, load: str) -> str:
             "changed outside bench/ and not committed\n"
             f"- request bodies: {sizes}\n"
             f"- calls per case: {cases[0].calls} small, {cases[2].calls} cloud (after "
-            f"{cases[0].warmup}/{cases[2].warmup} warm-up); wrk -t2 -c16 -d{seconds}s")
+            f"{cases[0].warmup}/{cases[2].warmup} warm-up), in {ROUNDS} rounds alternating the "
+            f"baseline and Brass; wrk -t2 -c16 -d{seconds}s")
 
 
 def main() -> int:
@@ -249,10 +273,11 @@ def main() -> int:
         auth = {"authorization": f"Bearer {token}"}
         for case in cases:
             path = "/json" if case.media == Encoding.VERBOSE.value else "/raw"
-            lat["baseline", case.name] = latencies(baseline + path, case, {}, "inputs",
-                                                   "baseline")
-            lat["brass", case.name] = latencies(f"{url}{CALLS}/{case.method}", case, auth,
-                                                "outputs", "brass")
+            measured = alternated({"baseline": (baseline + path, {}, "inputs"),
+                                   "brass": (f"{url}{CALLS}/{case.method}", auth, "outputs")},
+                                  case)
+            lat["baseline", case.name], lat["brass", case.name] = (measured["baseline"],
+                                                                   measured["brass"])
         json_headers = {"Content-Type": Encoding.VERBOSE.value}
         rates["baseline"] = wrk(f"{baseline}/json", cases[0].body, json_headers, seconds,
                                 tmp, "baseline")
