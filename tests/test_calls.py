@@ -61,7 +61,7 @@ def test_large_cloud_travels_out_of_band(echo):
         result = service.echo_cloud.call(cloud, "big")
     assert result.outputs["point_cloud"] == cloud
     requests = [c for c in commands if c.startswith("XADD brass:stream:test/echo@1.0.0")]
-    replies = [c for c in commands if "XADD" in c and "brass:replies:" in c]
+    replies = [c for c in commands if c.startswith("XADD brass:replies:")]
     assert requests and "body_ref" in requests[-1] and len(requests[-1]) < 2000
     assert replies and len(replies[-1]) < 2000  # the stream carried control only
 
