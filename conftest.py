@@ -21,6 +21,8 @@ from typing import Any
 import httpx
 import pytest
 
+from brass_registry.bundled import BUNDLED
+
 ROOT = Path(__file__).parent
 TESTS = ROOT / "tests"
 EXAMPLES = ROOT / "examples"
@@ -147,9 +149,16 @@ def start_platform(home: Path, extra_env: dict[str, str] | None = None,
 
     url = wait_for(ready, 60, what="brass up to be ready")
     running = Platform(url, (home / "token").read_text().strip(), home, process)
-    if "--no-bundled" not in args:
-        wait_for(lambda: running.live_workers("brass/pointcloud_filter@1.0.0"), 60,
-                 what="the bundled point cloud filter's worker")
+    if "--no-bundled" not in args:  # tests call them at once: each has a live worker first
+        def all_serving() -> bool:
+            with running.http() as http:
+                loaded = {s["service"] for s in http.get("/v1/services").json()["services"]}
+                workers = http.get("/v1/workers").json()["workers"]
+            return all(any(service.startswith(f"{bundled.reference}@") and live
+                           for service, live in workers.items())
+                       for bundled in BUNDLED if bundled.reference in loaded)
+
+        wait_for(all_serving, 120, what="a worker of every bundled service")
     return running
 
 

@@ -80,8 +80,15 @@ def test_large_calls_reuse_the_files_of_earlier_ones_and_return_only_their_own(e
     assert len(requests) == 3 and all("body_kept" in r for r in requests)
     assert all("reply_into" in r for r in requests[1:])  # the reply file offered back
     payloads = default_payload_dir(echo.home)
-    kept = [n for n in os.listdir(payloads) if n.startswith(".kept-")]
-    assert 0 < len(kept) <= 4  # two of each kind for this service version at most
+
+    def files() -> list[str]:  # a sent reply's file may still be on its way into the pool
+        return [name for name in os.listdir(payloads) if not name.endswith(".tmp")]
+
+    assert any(name.startswith(".kept-") for name in files())
+    steady = len(files())
+    for cloud in clouds:
+        assert service.echo_cloud(cloud, "more")[0] == cloud
+    assert len(files()) == steady  # the same files again: none added
     verbose = echo.connect("brass://test/echo", encoding="verbose")
     assert verbose.echo_cloud(clouds[1], "verbose")[0] == clouds[1]  # re-encoded both ways
 
