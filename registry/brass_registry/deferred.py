@@ -18,6 +18,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from brass._config import BrassHome
 
@@ -135,13 +136,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.nice(NICENESS)  # the platform's own work comes first
     # Stopped by brass up: unwind, so that half-made folders are removed.
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    stopped: list[int] = []
+
+    def stop(signum: int, _: Any) -> None:
+        stopped.append(signum)
+        sys.exit(143)
+
+    signal.signal(signal.SIGTERM, stop)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     home = (args.home or BrassHome.from_env().root).resolve()
     os.environ["BRASS_HOME"] = str(home)  # the cache of what was made is the home's
     try:
         pushed = prepare(home)
-    except Exception:
+    except BaseException as exc:
+        if stopped:  # the exit may surface as another error (a panic in an extension import)
+            return 143
+        if not isinstance(exc, Exception):
+            raise
         log.exception("preparing the bundled datasets failed")
         return 1
     log.info("all bundled datasets ready; new versions: %s", ", ".join(pushed) or "none")
