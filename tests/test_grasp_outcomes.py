@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 
 import brass
-from brass._dataset_cli import DatasetTransfer
-from brass._worker import load_service_class
+from brass._dataset_transfer import DatasetTransfer
+from brass._instances import load_service_class
 from brass_registry.bundled import BUNDLED as BUNDLED_SERVICES
 from conftest import wait_for
 

@@ -328,9 +328,9 @@ def load_service_main(argv: list[str] | None = None) -> int:
 
 
 def _module_manifest(ref: ServiceRef, module: str, version: str | None) -> Any:
+    from ._instances import load_service_class
     from ._manifest import Runtime
     from ._service import build_manifest
-    from ._worker import load_service_class
 
     sys.path.insert(0, os.getcwd())  # implementers load from their project folder
     try:

@@ -338,9 +338,9 @@ def build_service_image(ref: ServiceRef, dockerfile: Path, context: Path | None 
 
 def print_manifest_main(argv: list[str]) -> int:
     """Inside an image: print the manifest of the service class (the build's probe)."""
+    from ._instances import load_service_class
     from ._manifest import Runtime, RuntimeKind
     from ._service import build_manifest
-    from ._worker import load_service_class
 
     parser = argparse.ArgumentParser(prog="python -m brass._docker_cli manifest")
     parser.add_argument("service", help="ns/name")

@@ -10,7 +10,6 @@ time low so that only dead workers' entries are claimed.
 from __future__ import annotations
 
 import contextlib
-import importlib
 import json
 import logging
 import os
@@ -20,7 +19,6 @@ import sys
 import threading
 import time
 import traceback
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,13 +35,14 @@ from ._exceptions import (
     StatelessnessError,
     ValidationError,
 )
+from ._instances import InstancePool, load_service_class
 from ._invoke import read_inputs, write_outputs
 from ._payloads import INLINE_LIMIT, FilePayloadStore, PayloadStore, RedisPayloadStore
 from ._peer import CallOrigin, GatewayPeerCaller, PeerCaller
 from ._references import ServiceRef
 from ._resources import DataResource, WritableResource
 from ._resp import RespClient
-from ._service import MethodSpec, Service, method_specs, startup_methods
+from ._service import MethodSpec, method_specs
 
 log = logging.getLogger("brass.worker")
 FAST_CALL_S = 0.002
@@ -92,54 +91,6 @@ class WorkerConfig:
     datasets_dir: Path | None = None  # None: <home>/datasets
     cache_dir: Path | None = None     # None: <home>/cache/datasets
     gateway_url: str | None = None    # where self.call goes (None: straight onto the broker)
-
-
-def load_service_class(entry: str) -> type[Service]:
-    """The Service subclass named by ``package.module:Class``."""
-    module_name, _, attr = entry.partition(":")
-    if not module_name or not attr:
-        raise ValueError(f"entry {entry!r}: expected 'package.module:Class'")
-    obj: Any = importlib.import_module(module_name)
-    for part in attr.split("."):
-        obj = getattr(obj, part)
-    if not (isinstance(obj, type) and issubclass(obj, Service)):
-        raise TypeError(f"entry {entry!r} is not a brass.Service subclass")
-    return obj
-
-
-class InstancePool:
-    """One service instance per distinct read-only mapping, with ``@startup`` run once for
-    each (contract 3); least recently used instances are dropped beyond ``capacity``."""
-
-    def __init__(self, cls: type[Service], capacity: int) -> None:
-        self.cls = cls
-        self.capacity = capacity
-        self.instances: OrderedDict[tuple[Any, ...], Service] = OrderedDict()
-
-    def get(self, readonly: dict[str, DataResource]) -> Service:
-        key = tuple(sorted((n, r.dataset, r.version) for n, r in readonly.items()))
-        instance = self.instances.get(key)
-        if instance is not None:
-            self.instances.move_to_end(key)
-            return instance
-        instance = self.cls()
-        instance.data_resources.update(readonly)
-        object.__setattr__(instance, "_brass_context",
-                           CallContext(request_id="startup", method="@startup", in_startup=True))
-        try:
-            for name in startup_methods(self.cls):
-                getattr(instance, name)()
-        finally:
-            object.__setattr__(instance, "_brass_context", None)
-        self.instances[key] = instance
-        while len(self.instances) > self.capacity:
-            self.instances.popitem(last=False)
-        return instance
-
-    def discard(self, instance: Service) -> None:
-        for key, value in list(self.instances.items()):
-            if value is instance:
-                del self.instances[key]
 
 
 class Worker:
