@@ -18,7 +18,7 @@ from brass_test_services import Recorder, StartupCounter
 import brass
 from brass import Service, String, data_resource, input, output
 from brass._cli import main as brass_main
-from brass._dataset_cli import DatasetTransfer
+from brass._dataset_transfer import DatasetTransfer
 from brass._digest import content_digest
 from brass_registry.dataset_access import add_owner_sync
 from brass_registry.datasets import FilesystemDatasetStore
@@ -132,7 +132,7 @@ def test_push_pull_ls_versions_diff_and_tag_a_ycb_bigbird_tree(platform, cli, tm
 
 
 def test_an_interrupted_push_resumes_with_what_is_missing(platform, tmp_path, monkeypatch):
-    monkeypatch.setattr("brass._dataset_cli.BATCH_FILES", 40)
+    monkeypatch.setattr("brass._dataset_transfer.BATCH_FILES", 40)
     files = {f"scan_{i:04d}.bin": content_digest(str(i).encode()).encode() * 32
              for i in range(600)}
     source = make_tree(tmp_path / "scans", files)

@@ -15,7 +15,7 @@ import pytest
 from brass_test_services import Recorder, StartupCounter
 
 import brass
-from brass._dataset_cli import DatasetTransfer
+from brass._dataset_transfer import DatasetTransfer
 from conftest import Platform, start_platform, stop_platform, wait_for
 
 boto3 = pytest.importorskip("boto3")

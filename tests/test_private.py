@@ -12,7 +12,7 @@ from brass_test_services import Echo, Recorder, StartupCounter
 
 import brass
 from brass import Json, Pipeline, Service, String, input, output
-from brass._dataset_cli import DatasetTransfer
+from brass._dataset_transfer import DatasetTransfer
 from brass_registry.dataset_access import add_owner_sync
 from brass_registry.identity import TokenStore
 

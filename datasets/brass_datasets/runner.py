@@ -30,7 +30,7 @@ import numpy as np
 from brass import BrassError, Client, DatasetRef, Encoding, ServiceRef, Version, decode
 from brass._client import MethodProxy, ServiceProxy
 from brass._config import BrassHome
-from brass._dataset_cli import DatasetTransfer
+from brass._dataset_transfer import DatasetTransfer
 
 from .benchmark import (
     BENCHMARK_FILE,

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ._config import BrassHome
-from ._dataset_cli import human
+from ._dataset_transfer import human
 
 _UNITS = {"s": 1, "m": 60, "h": 3600, "d": 86400}
 

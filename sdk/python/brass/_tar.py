@@ -1,5 +1,5 @@
 """Tars of named byte strings, the framing of dataset push and pull batches (the client
-in ``_dataset_cli``, the server in ``brass_registry.dataset_api``).
+in ``_dataset_transfer``, the server in ``brass_registry.dataset_api``).
 
 Both ends build a tar as a list of parts (headers, contents, padding) that is sent one
 after the other, and read one in place: members come out as slices of the received

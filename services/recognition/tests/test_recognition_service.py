@@ -11,7 +11,7 @@ import pytest
 from brass_recognition.service import InstanceRecognition
 
 import brass
-from brass._dataset_cli import DatasetTransfer
+from brass._dataset_transfer import DatasetTransfer
 from brass._resources import DataResource
 
 from .recognition_fixtures import scene_cloud

@@ -15,7 +15,7 @@ from brass_scanner_control.store import LocalFolder
 from scanner_fixtures import scans_or_skip
 
 import brass
-from brass._dataset_cli import DatasetTransfer
+from brass._dataset_transfer import DatasetTransfer
 
 REF = "test/scanner_control"
 RIG = {"seed": 5, "canon_scale": 0.15, "carmine_rgb_scale": 0.5, "depth_scale": 1.0,
