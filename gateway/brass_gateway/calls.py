@@ -289,14 +289,14 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
     try:
         reply = await state.broker.call(service, rid, fields, timeout_s)
     except BaseException:
-        if offered is not None:  # a worker taking it later writes a new file instead
-            state.payloads.discard(offered[0])  # type: ignore[attr-defined]
+        if pool is not None and offered is not None:
+            pool.withdraw(offered)
         raise  # the body's file is deleted by _call
     if pool is not None:
         if body_ref is not None:
             pool.give(service, "request", body_ref)
-        if offered is not None and state.payloads.holds(offered[0]):  # type: ignore[attr-defined]
-            pool.give_kept(service, "reply", *offered)  # the reply did not need it
+        if offered is not None:
+            pool.take_back(service, "reply", offered)
     if ros.reply:
         return ros.respond(_reply_response(state, reply, Encoding.BINARY, headers), spec)
     return _reply_response(state, reply, answer, headers, service)

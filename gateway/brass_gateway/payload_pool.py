@@ -60,8 +60,19 @@ class PayloadPool:
         if kept is not None:
             self.give_kept(service, kind, *kept)
 
+    def take_back(self, service: str, kind: str, offered: tuple[str, int]) -> None:
+        """After the call it was offered to: a kept file its worker did not write over
+        goes back to the pool."""
+        if self.payloads.holds(offered[0]):
+            self.give_kept(service, kind, *offered)
+
+    def withdraw(self, offered: tuple[str, int]) -> None:
+        """A call it was offered to failed (its worker may still take it): delete it, so
+        that a worker taking it later writes a new file instead."""
+        self.payloads.discard(offered[0])
+
     def give_kept(self, service: str, kind: str, name: str, size: int) -> None:
-        """Take back a kept file that was offered and not used."""
+        """Keep a kept file (``FilePayloadStore.keep``'s name and size)."""
         assert kind in KINDS
         if size > LARGEST:
             self.payloads.discard(name)

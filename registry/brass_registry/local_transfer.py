@@ -268,6 +268,7 @@ class _Connection:
         self.buffer = bytearray(CHUNK)  # files are read through it
         self.grant: Grant | None = None
         self._version_blobs: frozenset[str] | None = None
+        self._dataset_store: FilesystemDatasetStore | None = None  # made on first use
 
     def serve(self) -> None:
         with self.conn:
@@ -332,16 +333,20 @@ class _Connection:
         while done < size and (n := os.preadv(fd, [view[done:]], done)):
             done += n
         files, message, public = _new_version(view[:done])
-        store = FilesystemDatasetStore(self.datasets_root, self.blobs)
-        made = store.create_version(grant.dataset, files, message, grant.identity, public)
+        made = self._datasets().create_version(grant.dataset, files, message, grant.identity,
+                                               public)
         return {"dataset": made.qualified_name, **made.summary()}
+
+    def _datasets(self) -> FilesystemDatasetStore:
+        if self._dataset_store is None:
+            self._dataset_store = FilesystemDatasetStore(self.datasets_root, self.blobs)
+        return self._dataset_store
 
     def _blobs_of_version(self) -> frozenset[str]:
         if self._version_blobs is None:
             assert self.grant is not None
-            store = FilesystemDatasetStore(self.datasets_root, self.blobs)
-            version = store.resolve(DatasetRef.parse(f"{self.grant.dataset}@"
-                                                     f"{self.grant.version}"))
+            version = self._datasets().resolve(
+                DatasetRef.parse(f"{self.grant.dataset}@{self.grant.version}"))
             self._version_blobs = frozenset(e.blob for e in version.files.values())
         return self._version_blobs
 

@@ -78,7 +78,7 @@ class FilePayloadStore:
 
     def discard(self, name: str) -> None:
         """Delete a kept file (``keep``'s name)."""
-        if not (name.startswith(".kept-") and name[6:].isalnum()):
+        if not _is_kept_name(name):
             raise KeyError(f"kept payload name {name!r} is not valid")
         with contextlib.suppress(FileNotFoundError):
             (self.directory / name).unlink()
@@ -120,6 +120,11 @@ class FilePayloadStore:
         return removed
 
 
+def _is_kept_name(name: str) -> bool:
+    """A name ``keep`` gives (nothing else may be written over, or removed, by name)."""
+    return name.startswith(".kept-") and name[6:].isalnum()
+
+
 class PayloadWriter:
     """A payload file being written; ``finish`` makes it visible under its id. Written over
     a kept file (``reuse``), it is cut to what was written when finished."""
@@ -130,7 +135,7 @@ class PayloadWriter:
         self.tmp = directory / f".{self.ref}.tmp"
         self.size = 0
         self.reused = False
-        if reuse is not None and reuse.startswith(".kept-") and reuse[6:].isalnum():
+        if reuse is not None and _is_kept_name(reuse):
             try:
                 os.rename(directory / reuse, self.tmp)
             except FileNotFoundError:

@@ -464,8 +464,6 @@ class Worker:
         with ``then_read``, wait for the next requests: all in one round trip."""
         if not ready and not then_read:
             return []
-        import redis as redis_lib
-
         commands: list[tuple[Any, ...]] = [
             ("EVALSHA", self.finish_sha, len(f.keys), *f.keys, *f.args) for f in ready]
         if then_read:
@@ -475,6 +473,8 @@ class Worker:
         results = self.broker.execute(commands)  # one round trip, no redis-py on the way
         read = results.pop() if then_read else None
         if isinstance(read, Exception):
+            import redis as redis_lib
+
             raise redis_lib.ResponseError(str(read))
         if any(_is_noscript(r) for r in results):  # the broker restarted and forgot it
             self.finish_sha = self.redis.script_load(_FINISH)
