@@ -162,13 +162,18 @@ def start_platform(home: Path, extra_env: dict[str, str] | None = None,
     return running
 
 
-def stop_platform(platform: Platform) -> None:
-    platform.process.send_signal(signal.SIGTERM)
+def stop_process(process: subprocess.Popen[Any], timeout_s: float = 10.0) -> None:
+    """SIGTERM, then SIGKILL if ``process`` has not exited within ``timeout_s``."""
+    process.send_signal(signal.SIGTERM)
     try:
-        platform.process.wait(timeout=30)
+        process.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        platform.process.kill()
-        platform.process.wait()
+        process.kill()
+        process.wait()
+
+
+def stop_platform(platform: Platform) -> None:
+    stop_process(platform.process, 30)
 
 
 @pytest.fixture(scope="session")

@@ -91,9 +91,8 @@ services:
 
   gateway:
     <<: *platform
-    command: ["uvicorn", "--factory", "brass_registry.gateways:app_from_env", "--host",
-              "0.0.0.0", "--port", "8470", "--loop", "uvloop", "--http", "httptools",
-              "--no-access-log"]
+    command: ["python", "-m", "brass_registry.gateways", "--host", "0.0.0.0", "--port",
+              "8470"]
     depends_on:
       redis:
         condition: service_healthy

@@ -16,7 +16,7 @@ from brass_test_services import Recorder, StartupCounter
 
 import brass
 from brass._dataset_transfer import DatasetTransfer
-from conftest import Platform, start_platform, stop_platform, wait_for
+from conftest import Platform, start_platform, stop_platform, stop_process, wait_for
 
 boto3 = pytest.importorskip("boto3")
 BUCKET = "brass-platform-blobs"
@@ -46,12 +46,7 @@ def s3_platform(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Plat
     finally:
         if running is not None:
             stop_platform(running)
-        moto.terminate()
-        try:
-            moto.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            moto.kill()
-            moto.wait()
+        stop_process(moto)
 
 
 def _answers(url: str) -> bool:

@@ -4,14 +4,20 @@ and, where docker-compose is installed, the file validates."""
 
 from __future__ import annotations
 
+import os
 import shutil
+import socket
 import subprocess
+import sys
 
+import httpx
 import pytest
 import yaml
 
+from brass_gateway.http_protocol import GatewayHttpProtocol
 from brass_registry.bundled import bundled_manifests
-from conftest import ROOT
+from brass_registry.gateways import uvicorn_config
+from conftest import ROOT, stop_process, wait_for
 
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
 SERVICES = COMPOSE["services"]
@@ -55,3 +61,35 @@ def test_redis_keeps_an_append_only_file_on_a_volume():
     dockerfile = (ROOT / "docker" / SERVICES["redis"]["build"]["dockerfile"]).read_text()
     assert '"--appendonly", "yes"' in dockerfile and '"--dir", "/data"' in dockerfile
     assert "redis-data:/data" in SERVICES["redis"]["volumes"]
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _healthy(url: str) -> bool:
+    try:
+        return httpx.get(f"{url}/healthz", timeout=2).status_code == 200
+    except httpx.TransportError:
+        return False
+
+
+def test_the_gateway_command_serves_with_the_gateways_http_protocol(redis_server, tmp_path):
+    command = SERVICES["gateway"]["command"]
+    assert command[:3] == ["python", "-m", "brass_registry.gateways"]
+    assert uvicorn_config(None).http is GatewayHttpProtocol  # body sinks for large calls
+    port = _free_port()
+    argv = [sys.executable, *command[1:]]
+    argv[argv.index("--host") + 1], argv[argv.index("--port") + 1] = "127.0.0.1", str(port)
+    env = {**os.environ, "BRASS_REDIS_URL": f"unix://{redis_server.socket_file}",
+           "BRASS_HOME": str(tmp_path)}
+    process = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE)
+    try:
+        wait_for(lambda: process.poll() is not None or _healthy(f"http://127.0.0.1:{port}"),
+                 60, what="the gateway of docker-compose.yml's command")
+        assert process.poll() is None, process.stderr.read().decode()[-2000:]
+    finally:
+        stop_process(process, 15)

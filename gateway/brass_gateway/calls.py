@@ -30,6 +30,7 @@ from brass_registry.dataset_access import DatasetAccess, NamespaceOwners
 from brass_registry.identity import Action, Identity, authorize
 
 from .broker import Reply
+from .http_protocol import BODY_SINK, BodySink
 from .pipelines import PipelineRun
 from .ros_bodies import RosCall
 from .state import GatewayState, type_of
@@ -78,16 +79,27 @@ def _declared_length(request: Request, limit: int) -> int | None:
 
 async def read_body_to_payload(state: GatewayState, request: Request,
                                reuse: str | None = None) -> tuple[Any, str]:
-    """A large binary body written to the payload store as it arrives (no joined copy in
-    memory; over the kept file ``reuse`` if given), then mapped back for validation: the
-    worker reads the very same file."""
+    """A large binary body written to the payload store as it arrives (by the HTTP parser
+    itself where the server offers a body sink; no joined copy in memory; over the kept file
+    ``reuse`` if given), then mapped back for validation: the worker reads the very same
+    file."""
     limit = state.settings.max_body_bytes
     writer = state.payloads.create(reuse)  # type: ignore[attr-defined]
+
+    def write(piece: bytes) -> None:
+        if writer.size + len(piece) > limit:
+            raise PayloadTooLarge(f"request body is over the limit of {limit} bytes")
+        writer.write_parts([piece])
+
+    sink = BodySink(write)
     try:
-        async for chunk in request.stream():
-            if writer.size + len(chunk) > limit:
-                raise PayloadTooLarge(f"request body is over the limit of {limit} bytes")
-            writer.write_parts([chunk])
+        attach = request.scope.get("extensions", {}).get(BODY_SINK)
+        if attach is not None:  # the parser writes the pieces (http_protocol)
+            attach(sink)
+        async for piece in request.stream():  # the pieces without a sink
+            sink(piece)
+        if sink.error is not None:
+            raise sink.error
     except BaseException:
         writer.abort()
         raise

@@ -40,16 +40,12 @@ def platform_app(settings: GatewaySettings, controller: ReplicaController | None
                                                            tokens_router())))
 
 
-def app_from_env() -> Any:
-    """A gateway configured by the environment (``BRASS_REDIS_URL``, ``BRASS_HOME``, ...),
-    for ``uvicorn --factory brass_registry.gateways:app_from_env`` (docker-compose.yml)."""
-    return platform_app(GatewaySettings.from_env(), None)
-
-
 def uvicorn_config(app: Any, **kwargs: Any) -> Any:
     import uvicorn
 
-    return uvicorn.Config(app, loop="uvloop", http="httptools", log_level="warning",
+    from brass_gateway.http_protocol import GatewayHttpProtocol
+
+    return uvicorn.Config(app, loop="uvloop", http=GatewayHttpProtocol, log_level="warning",
                           access_log=False, proxy_headers=False, timeout_graceful_shutdown=5,
                           **kwargs)
 
@@ -86,21 +82,29 @@ def stop_gateways(processes: list[subprocess.Popen[bytes]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m brass_registry.gateways",
-                                     description="One more gateway process of 'brass up', "
-                                                 "serving an inherited listening socket.")
-    parser.add_argument("--fd", type=int, required=True, help="the listening socket's fd")
+    parser = argparse.ArgumentParser(
+        prog="python -m brass_registry.gateways",
+        description="A gateway process configured by the environment (BRASS_REDIS_URL, "
+                    "BRASS_HOME, ...): one more of 'brass up', serving an inherited listening "
+                    "socket (--fd), or a gateway of its own (--host/--port, as in "
+                    "docker-compose.yml).")
+    parser.add_argument("--fd", type=int, help="the inherited listening socket's fd")
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8470, help="port to listen on (8470)")
     args = parser.parse_args(argv)
     import uvicorn
 
     from brass_gateway.logs import configure
 
     configure()
-    settings = GatewaySettings.from_env()
+    app = platform_app(GatewaySettings.from_env(), None)
+    if args.fd is None:
+        uvicorn.Server(uvicorn_config(app, host=args.host, port=args.port)).run()
+        return 0
     # The socket object is made here, not by uvicorn's ``fd=``: that one assumes a Unix
     # socket, so TCP connections would lose TCP_NODELAY and wait on delayed ACKs (~40 ms).
     sock = socket.socket(fileno=args.fd)
-    uvicorn.Server(uvicorn_config(platform_app(settings, None))).run(sockets=[sock])
+    uvicorn.Server(uvicorn_config(app)).run(sockets=[sock])
     return 0
 
 

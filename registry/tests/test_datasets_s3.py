@@ -21,7 +21,7 @@ from brass._resources import Change, ChangeKind
 from brass_registry.blobs import blob_store_from_env, missing, put_bytes
 from brass_registry.datasets import FilesystemDatasetStore
 from brass_registry.materialize import LocalMaterializer
-from conftest import wait_for
+from conftest import stop_process, wait_for
 
 boto3 = pytest.importorskip("boto3")
 BUCKET = "brass-test-blobs"
@@ -49,12 +49,7 @@ def s3_endpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         wait_for(up, 60, what="moto's S3 server")
         yield url
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
+        stop_process(server)
         log.close()
 
 

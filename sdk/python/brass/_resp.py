@@ -11,6 +11,7 @@ asyncio connection (``brass_gateway.resp``) shares the address parsing.
 from __future__ import annotations
 
 import socket
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, unquote, urlparse
@@ -66,10 +67,15 @@ class RespClient:
         self._sock: socket.socket | None = None
         self._reader = hiredis.Reader()
 
-    def execute(self, commands: list[tuple[Any, ...]]) -> list[Any]:
+    def execute(self, commands: list[tuple[Any, ...]],
+                sent: Callable[[], object] | None = None) -> list[Any]:
+        """The replies of ``commands``; ``sent`` is called once they are written, before the
+        replies are waited for."""
         sock = self._sock or self._connect()
         try:
             sock.sendall(b"".join(hiredis.pack_command(c) for c in commands))
+            if sent is not None:
+                sent()
             return self._read(sock, len(commands))
         except OSError as exc:
             self.close()

@@ -111,6 +111,9 @@ class Worker:
         self.finish_sha = self.redis.script_load(_FINISH)
         self.stopping = threading.Event()
         self.inflight: list[str] = []  # entries read but not yet answered
+        # The mapped bodies of answered requests: unmapped only once their replies are
+        # written, since unmapping 4.6 MB costs a few tenths of a millisecond here.
+        self.answered_bodies: list[Any] = []
         self.call_time_ema_s = 0.0
         self._datasets: Any = None
         self._peers: PeerCaller | GatewayPeerCaller | None = None
@@ -288,6 +291,7 @@ class Worker:
             raise NotFound(f"{self.config.service} has no method {method!r}; methods: "
                            f"{sorted(self.specs)}")
         body = self._body(fields)
+        self.answered_bodies.append(body)
         tree = decode_binary(body)
         raw_inputs = tree.get("inputs", {}) if isinstance(tree, dict) else tree
         inputs = read_inputs(spec, self._resolve_references(raw_inputs))
@@ -470,7 +474,8 @@ class Worker:
             commands.append(("XREADGROUP", "GROUP", _keys.GROUP, self.config.worker_id,
                              "COUNT", self._read_count(), "BLOCK", int(BLOCK_S * 1000),
                              "STREAMS", self.stream, ">"))
-        results = self.broker.execute(commands)  # one round trip, no redis-py on the way
+        # one round trip, no redis-py on the way
+        results = self.broker.execute(commands, sent=self.answered_bodies.clear)
         read = results.pop() if then_read else None
         if isinstance(read, Exception):
             import redis as redis_lib

@@ -60,3 +60,20 @@ def test_a_wrong_password_is_a_connection_error(server):
     finally:
         server.execute_command("AUTH", "right")
         server.config_set("requirepass", "")
+
+
+def test_sent_runs_once_the_commands_are_written_and_before_their_replies(server):
+    """The worker unmaps answered bodies in ``sent``, while it would otherwise wait: here a
+    blocking pop returns at once only if ``sent`` ran before its reply was awaited."""
+    client = RespClient(f"unix://{server.socket_file}?db=4", timeout_s=15)
+    pusher = RespClient(f"unix://{server.socket_file}?db=4", timeout_s=5)
+    calls = []
+
+    def sent() -> None:
+        calls.append("sent")
+        pusher.execute([("RPUSH", "wake", "now")])
+
+    assert client.execute([("BLPOP", "wake", 10)], sent=sent) == [[b"wake", b"now"]]
+    assert calls == ["sent"]
+    client.close()
+    pusher.close()

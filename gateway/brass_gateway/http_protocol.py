@@ -1,0 +1,63 @@
+"""The gateway's HTTP protocol: uvicorn's httptools protocol, plus a way for a request to take
+its body straight from the parser.
+
+uvicorn hands a body to the application by appending each parsed piece to a buffer, copying
+the buffer into a new ``bytes`` for every ``receive()``, and pausing the socket whenever more
+than 64 KB wait: for a 4.6 MB body that is two more copies of it, about forty buffers of
+256 KB allocated and faulted in, and a task wake-up per piece. A large binary call body goes
+to a payload file anyway, so the application may instead attach a sink (the ASGI extension
+``BODY_SINK`` in the scope): from then on the parser's pieces are written to it as they are
+parsed, reading is never paused for them, and ``receive()`` returns once the body is complete.
+Requests without a sink, and servers without this protocol, work as before.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+BODY_SINK = "brass.body_sink"
+
+
+class BodySink:
+    """Where the rest of a request body goes: ``write`` gets each piece. The first error it
+    raises is kept and later pieces are dropped: the body is still read to its end (so the
+    connection stays usable), and the request raises the error then."""
+
+    def __init__(self, write: Callable[[bytes], None]) -> None:
+        self.write = write
+        self.error: Exception | None = None
+
+    def __call__(self, piece: bytes) -> None:
+        if self.error is not None:
+            return
+        try:
+            self.write(piece)
+        except Exception as exc:
+            self.error = exc
+
+
+class GatewayHttpProtocol(HttpToolsProtocol):
+    def on_headers_complete(self) -> None:
+        super().on_headers_complete()
+        cycle = self.cycle
+        if cycle is not None and cycle.scope is self.scope:  # not an upgrade
+            extensions: dict[str, Any] = self.scope.setdefault("extensions", {})  # type: ignore[assignment]
+            extensions[BODY_SINK] = lambda sink: self._attach(cycle, sink)
+
+    def _attach(self, cycle: Any, sink: BodySink) -> None:
+        """Send the rest of ``cycle``'s body to ``sink``, starting with what is buffered."""
+        if cycle.body:
+            buffered, cycle.body = bytes(cycle.body), bytearray()
+            sink(buffered)
+        cycle.brass_sink = sink
+        self.flow.resume_reading()
+
+    def on_body(self, body: bytes) -> None:
+        sink = getattr(self.cycle, "brass_sink", None)
+        if sink is None or self.cycle.response_complete:
+            super().on_body(body)
+            return
+        sink(body)

@@ -1,0 +1,142 @@
+"""The gateway's HTTP protocol (``brass_gateway.http_protocol``) under a real uvicorn server:
+a body sink gets the whole body in order, also what was buffered before it was attached;
+requests without one read their body as before; the connection stays usable for the next
+request (pipelined too) and after a sink that failed."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import socket
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+import uvicorn
+
+from brass_gateway.http_protocol import BODY_SINK, BodySink, GatewayHttpProtocol
+
+
+async def _app(scope: dict[str, Any], receive: Any, send: Any) -> None:
+    """Answers with what reached the sink and what reached ``receive()``."""
+    pieces: list[bytes] = []
+    sink: BodySink | None = None
+    if scope["path"] in ("/sink", "/failing"):
+        def write(piece: bytes) -> None:
+            if scope["path"] == "/failing" and pieces:
+                raise OSError("no space left on the payload device")
+            pieces.append(piece)
+
+        sink = BodySink(write)
+        scope["extensions"][BODY_SINK](sink)
+    received = []
+    while True:
+        message = await receive()
+        assert message["type"] == "http.request"
+        received.append(message.get("body", b""))
+        if not message.get("more_body"):
+            break
+    sunk, came = b"".join(pieces), b"".join(received)
+    answer = json.dumps({"sunk": len(sunk), "received": len(came),
+                         "digest": hashlib.sha256(sunk or came).hexdigest(),
+                         "error": str(sink.error) if sink and sink.error else None}).encode()
+    await send({"type": "http.response.start", "status": 200,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(answer)).encode())]})
+    await send({"type": "http.response.body", "body": answer})
+
+
+@pytest.fixture(scope="module")
+def port() -> Iterator[int]:
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    config = uvicorn.Config(_app, loop="uvloop", http=GatewayHttpProtocol, lifespan="off",
+                            log_level="warning", access_log=False)
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    try:
+        for _ in range(2000):  # up to 20 s for the server to come up
+            if server.started:
+                break
+            threading.Event().wait(0.01)
+        assert server.started, "uvicorn did not start"
+        yield sock.getsockname()[1]
+    finally:
+        server.should_exit = True
+        thread.join(timeout=15)
+        sock.close()
+
+
+def _request(path: str, body: bytes) -> bytes:
+    return (f"POST {path} HTTP/1.1\r\nhost: test\r\ncontent-type: application/octet-stream\r\n"
+            f"content-length: {len(body)}\r\n\r\n").encode() + body
+
+
+def _responses(conn: socket.socket, count: int) -> list[dict[str, Any]]:
+    """``count`` responses read from ``conn`` (each with a content-length)."""
+    data, out = b"", []
+    conn.settimeout(30)
+    while len(out) < count:
+        head, sep, rest = data.partition(b"\r\n\r\n")
+        if sep:
+            length = next(int(line.split(b":")[1]) for line in head.split(b"\r\n")
+                          if line.lower().startswith(b"content-length"))
+            if len(rest) >= length:
+                assert head.startswith(b"HTTP/1.1 200"), head
+                out.append(json.loads(rest[:length]))
+                data = rest[length:]
+                continue
+        chunk = conn.recv(1 << 16)
+        assert chunk, "the server closed the connection"
+        data += chunk
+    return out
+
+
+def _exchange(port: int, *requests: tuple[str, bytes]) -> list[dict[str, Any]]:
+    """Send ``requests`` on one connection in one write (pipelined), read their answers."""
+    with socket.create_connection(("127.0.0.1", port)) as conn:
+        conn.sendall(b"".join(_request(path, body) for path, body in requests))
+        return _responses(conn, len(requests))
+
+
+def test_a_sink_gets_the_whole_body_in_order_and_receive_none_of_it(port):
+    body = os.urandom(3 * 1024 * 1024 + 17)
+    (answer,) = _exchange(port, ("/sink", body))
+    assert answer == {"sunk": len(body), "received": 0, "error": None,
+                      "digest": hashlib.sha256(body).hexdigest()}
+
+
+def test_a_small_body_parsed_before_the_app_runs_reaches_the_sink(port):
+    # Headers and body arrive in one read: the body is parsed, and buffered, before the
+    # application has attached its sink.
+    body = os.urandom(20_000)
+    (answer,) = _exchange(port, ("/sink", body))
+    assert (answer["sunk"], answer["received"]) == (len(body), 0)
+    assert answer["digest"] == hashlib.sha256(body).hexdigest()
+
+
+def test_without_a_sink_the_body_comes_through_receive(port):
+    body = os.urandom(2 * 1024 * 1024)
+    (answer,) = _exchange(port, ("/plain", body))
+    assert (answer["sunk"], answer["received"]) == (0, len(body))
+    assert answer["digest"] == hashlib.sha256(body).hexdigest()
+
+
+def test_pipelined_requests_after_a_sink_are_parsed_as_requests(port):
+    first, second, third = os.urandom(700_000), os.urandom(5_000), os.urandom(900_000)
+    answers = _exchange(port, ("/sink", first), ("/plain", second), ("/sink", third))
+    assert [a["digest"] for a in answers] == [hashlib.sha256(b).hexdigest()
+                                              for b in (first, second, third)]
+    assert [a["sunk"] for a in answers] == [len(first), 0, len(third)]
+
+
+def test_a_failing_sink_reads_the_body_to_its_end_and_keeps_the_connection(port):
+    body = os.urandom(2 * 1024 * 1024)
+    failed, after = _exchange(port, ("/failing", body), ("/sink", b"next"))
+    assert failed["error"] == "no space left on the payload device"
+    assert failed["received"] == 0  # the rest of the body was dropped, not handed on
+    assert after == {"sunk": 4, "received": 0, "error": None,
+                     "digest": hashlib.sha256(b"next").hexdigest()}
