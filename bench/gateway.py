@@ -109,7 +109,7 @@ def make_cases(quick: bool) -> list[Case]:
                              intrinsics=brass.CameraIntrinsics(640, 480, 525, 525, 320, 240))
     small, large = {"value": SMALL}, {"point_cloud": cloud}
     large_wire = {"point_cloud": brass.PointCloud.to_wire(cloud)}
-    n_small, n_large = (60, 10) if quick else (1000, 60)
+    n_small, n_large = (60, 10) if quick else (1000, 300)
     return [
         Case("small verbose", "echo", Encoding.VERBOSE.value,
              encode_verbose({"inputs": small}), small, n_small, 30),
