@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import json
 import logging
-import secrets
+import os
 import time
+from functools import lru_cache
 from typing import Any
 
 from fastapi import Request, Response
@@ -37,6 +38,7 @@ from .state import GatewayState, type_of
 
 log = logging.getLogger("brass.gateway")
 BODY_KEYS = {"inputs", "data_mapping", "timeout_s"}
+_service_ref = lru_cache(maxsize=4096)(ServiceRef.parse)  # every call parses its route
 
 
 def request_id(request: Request) -> tuple[str, bool]:
@@ -44,7 +46,24 @@ def request_id(request: Request) -> tuple[str, bool]:
     given = request.headers.get("x-request-id", "")
     if 8 <= len(given) <= 64 and given.isalnum():
         return given, True
-    return secrets.token_hex(12), False
+    return _new_id(), False
+
+
+class _RandomIds:
+    """Random 96-bit ids in hex, 512 from each ``os.urandom`` (a syscall per call showed in
+    the gateway's profile)."""
+
+    def __init__(self, batch: int = 512) -> None:
+        self._batch, self._hex, self._at = batch, "", 0
+
+    def __call__(self) -> str:
+        if self._at >= len(self._hex):
+            self._hex, self._at = os.urandom(12 * self._batch).hex(), 0
+        self._at += 24
+        return self._hex[self._at - 24:self._at]
+
+
+_new_id = _RandomIds()
 
 
 def reply_encoding(request: Request, sent: Encoding) -> Encoding:
@@ -213,7 +232,7 @@ async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
 async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool, ns: str,
                 name: str, version: str, method: str) -> Response:
     identity = await state.identify(request.headers.get("authorization"))
-    ref = ServiceRef.parse(f"{ns}/{name}@{version}")
+    ref = _service_ref(f"{ns}/{name}@{version}")
     authorize(identity, Action.CALL, ref.qualified_name)
     assert identity is not None and state.limits is not None
     state.limits.take(identity.name, exempt=identity.is_admin)
@@ -272,7 +291,8 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
         body_ref = None
     del tree, inputs, body  # views into a mapped body: let it go once forwarded
     deadline_ms = int((time.time() + (timeout_s if mode != "job" else _keys.JOB_TTL_S)) * 1000)
-    fields = {_keys.F_ID: rid, _keys.F_METHOD: spec.name, _keys.F_MAPPING: json.dumps(mapping),
+    fields = {_keys.F_ID: rid, _keys.F_METHOD: spec.name,
+              _keys.F_MAPPING: json.dumps(mapping) if mapping else "{}",
               _keys.F_IDENTITY: identity.name,
               _keys.F_DEADLINE: int((time.time() + timeout_s) * 1000),
               _keys.F_CHAIN: json.dumps(chain),

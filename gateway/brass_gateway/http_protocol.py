@@ -9,10 +9,14 @@ to a payload file anyway, so the application may instead attach a sink (the ASGI
 ``BODY_SINK`` in the scope): from then on the parser's pieces are written to it as they are
 parsed, reading is never paused for them, and ``receive()`` returns once the body is complete.
 Requests without a sink, and servers without this protocol, work as before.
+
+It also sends a response's head together with the first piece of its body: uvicorn writes
+each with a syscall of its own, so a small response left as two TCP segments.
 """
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable
 from typing import Any
 
@@ -39,11 +43,46 @@ class BodySink:
             self.error = exc
 
 
+class HeadWithBody:
+    """A response's view of its connection: the first write (the head) waits for the next
+    one, its body, and both go out in one ``writelines``. A head whose body has not come by
+    the end of the event loop's iteration goes out alone; ``close`` sends it first."""
+
+    def __init__(self, transport: asyncio.Transport, loop: asyncio.AbstractEventLoop) -> None:
+        self._transport, self._loop = transport, loop
+        self._head: Any = None
+        self._first = True
+
+    def write(self, data: Any) -> None:
+        if self._first:
+            self._first = False
+            self._head = data
+            self._loop.call_soon(self._flush)
+        elif self._head is not None:
+            head, self._head = self._head, None
+            self._transport.writelines([head, data])
+        else:
+            self._transport.write(data)
+
+    def _flush(self) -> None:
+        if self._head is not None:
+            head, self._head = self._head, None
+            self._transport.write(head)
+
+    def close(self) -> None:
+        self._flush()
+        self._transport.close()
+
+    def is_closing(self) -> bool:
+        return self._transport.is_closing()
+
+
 class GatewayHttpProtocol(HttpToolsProtocol):
     def on_headers_complete(self) -> None:
         super().on_headers_complete()
         cycle = self.cycle
         if cycle is not None and cycle.scope is self.scope:  # not an upgrade
+            cycle.transport = HeadWithBody(self.transport, self.loop)  # type: ignore[assignment]
             extensions: dict[str, Any] = self.scope.setdefault("extensions", {})  # type: ignore[assignment]
             extensions[BODY_SINK] = lambda sink: self._attach(cycle, sink)
 

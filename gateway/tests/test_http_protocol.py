@@ -5,6 +5,7 @@ request (pipelined too) and after a sink that failed."""
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import json
 import os
@@ -16,7 +17,7 @@ from typing import Any
 import pytest
 import uvicorn
 
-from brass_gateway.http_protocol import BODY_SINK, BodySink, GatewayHttpProtocol
+from brass_gateway.http_protocol import BODY_SINK, BodySink, GatewayHttpProtocol, HeadWithBody
 
 
 async def _app(scope: dict[str, Any], receive: Any, send: Any) -> None:
@@ -140,3 +141,43 @@ def test_a_failing_sink_reads_the_body_to_its_end_and_keeps_the_connection(port)
     assert failed["received"] == 0  # the rest of the body was dropped, not handed on
     assert after == {"sunk": 4, "received": 0, "error": None,
                      "digest": hashlib.sha256(b"next").hexdigest()}
+
+
+class _Recorder:
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, list[bytes]]] = []
+
+    def write(self, data: bytes) -> None:
+        self.calls.append(("write", [data]))
+
+    def writelines(self, data: list[bytes]) -> None:
+        self.calls.append(("writelines", list(data)))
+
+    def close(self) -> None:
+        self.calls.append(("close", []))
+
+    def is_closing(self) -> bool:
+        return False
+
+
+def test_a_head_goes_out_with_its_body_or_alone_at_the_end_of_the_iteration():
+    async def run() -> list[list[tuple[str, list[bytes]]]]:
+        loop = asyncio.get_running_loop()
+        together, alone, closed = _Recorder(), _Recorder(), _Recorder()
+        response = HeadWithBody(together, loop)  # type: ignore[arg-type]
+        response.write(b"head")
+        response.write(b"body")
+        response.write(b"more")
+        late = HeadWithBody(alone, loop)  # type: ignore[arg-type]
+        late.write(b"head")
+        await asyncio.sleep(0)  # the iteration ends: the head goes alone
+        late.write(b"body")
+        closing = HeadWithBody(closed, loop)  # type: ignore[arg-type]
+        closing.write(b"head")
+        closing.close()
+        return [together.calls, alone.calls, closed.calls]
+
+    together, alone, closed = asyncio.run(run())
+    assert together == [("writelines", [b"head", b"body"]), ("write", [b"more"])]
+    assert alone == [("write", [b"head"]), ("write", [b"body"])]
+    assert closed == [("write", [b"head"]), ("close", [])]

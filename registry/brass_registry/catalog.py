@@ -98,6 +98,9 @@ class CachedCatalog:
         self.catalog = ServiceCatalog(redis)
         self.redis = redis
         self._manifests: dict[str, dict[Version, ServiceManifest]] = {}
+        # (qualified name, selector) -> the manifest it resolved to, for the cached
+        # manifests only: every call resolves its reference.
+        self._resolved: dict[tuple[str, str], ServiceManifest] = {}
         self._services: list[str] | None = None
         self._private: frozenset[str] | None = None
         self._task: asyncio.Task[None] | None = None
@@ -133,8 +136,11 @@ class CachedCatalog:
         self._private = None
         if qualified_name is None:
             self._manifests.clear()
+            self._resolved.clear()
         else:
             self._manifests.pop(qualified_name, None)
+            for key in [k for k in self._resolved if k[0] == qualified_name]:
+                del self._resolved[key]
 
     async def services(self) -> list[str]:
         if self._services is None:
@@ -174,6 +180,10 @@ class CachedCatalog:
         the platform's own view (the controller, the autoscaler)."""
         if identity is not None and not await self.visible(identity, ref.qualified_name):
             raise unknown_service(ref.qualified_name, await self.visible_services(identity))
+        key = (ref.qualified_name, ref.selector)
+        resolved = self._resolved.get(key)
+        if resolved is not None:
+            return resolved
         manifests = await self.manifests(ref.qualified_name)
         if ref.selector != LATEST and ref.is_exact and Version.parse(ref.selector) not in \
                 manifests:
@@ -182,4 +192,7 @@ class CachedCatalog:
         if not manifests:
             raise unknown_service(ref.qualified_name, await self.services() if identity is None
                                   else await self.visible_services(identity))
-        return resolve_in(ref, manifests, [])
+        resolved = resolve_in(ref, manifests, [])
+        if self._manifests.get(ref.qualified_name) is manifests:  # dropped with them
+            self._resolved[key] = resolved
+        return resolved
