@@ -143,6 +143,27 @@ def test_a_failing_sink_reads_the_body_to_its_end_and_keeps_the_connection(port)
                      "digest": hashlib.sha256(b"next").hexdigest()}
 
 
+def test_a_client_that_waits_for_100_continue_gets_it_and_its_body_reaches_the_sink(port):
+    # curl sends "Expect: 100-continue" for bodies over 1 MB and waits for the interim
+    # response before sending the body.
+    body = os.urandom(1_500_000)
+    head = (f"POST /sink HTTP/1.1\r\nhost: test\r\nexpect: 100-continue\r\n"
+            f"content-length: {len(body)}\r\n\r\n").encode()
+    with socket.create_connection(("127.0.0.1", port)) as conn:
+        conn.settimeout(30)
+        conn.sendall(head)
+        interim = b""
+        while b"\r\n\r\n" not in interim:
+            chunk = conn.recv(1024)
+            assert chunk, "the server closed the connection"
+            interim += chunk
+        assert interim.startswith(b"HTTP/1.1 100 Continue\r\n\r\n")
+        conn.sendall(body)
+        (answer,) = _responses(conn, 1)
+    assert (answer["sunk"], answer["received"]) == (len(body), 0)
+    assert answer["digest"] == hashlib.sha256(body).hexdigest()
+
+
 class _Recorder:
     def __init__(self) -> None:
         self.calls: list[tuple[str, list[bytes]]] = []
