@@ -295,7 +295,8 @@ class Worker:
         tree = decode_binary(body)
         raw_inputs = tree.get("inputs", {}) if isinstance(tree, dict) else tree
         inputs = read_inputs(spec, self._resolve_references(raw_inputs))
-        mapping = json.loads(fields.get(_keys.F_MAPPING, b"{}") or b"{}")
+        raw_mapping = fields.get(_keys.F_MAPPING, b"{}") or b"{}"
+        mapping = json.loads(raw_mapping) if raw_mapping != b"{}" else {}
         readonly, writable = self._attach(mapping)
         instance = self.pool.get(readonly)
         context = CallContext(rid, method, on_progress=self._progress_reporter(job_key),
@@ -342,14 +343,14 @@ class Worker:
         return resolved
 
     def _peer_caller(self, fields: dict[str, bytes]) -> Any:
-        origin = CallOrigin(
-            identity=fields.get(_keys.F_IDENTITY, b"anonymous").decode(),
-            deadline_ms=int(fields.get(_keys.F_DEADLINE, b"0") or 0),
-            chain=tuple(json.loads(fields.get(_keys.F_CHAIN) or b"[]")) or (self.config.service,),
-            credential=fields.get(_keys.F_CALL_AS, b"").decode())
-
         def call(service: str, method: str, args: tuple[Any, ...], kwargs: dict[str, Any],
                  timeout_s: float | None) -> Any:
+            origin = CallOrigin(  # made only when the method calls another service
+                identity=fields.get(_keys.F_IDENTITY, b"anonymous").decode(),
+                deadline_ms=int(fields.get(_keys.F_DEADLINE, b"0") or 0),
+                chain=(tuple(json.loads(fields.get(_keys.F_CHAIN) or b"[]"))
+                       or (self.config.service,)),
+                credential=fields.get(_keys.F_CALL_AS, b"").decode())
             if self._peers is None:
                 self._peers = (GatewayPeerCaller(self.config.gateway_url)
                                if self.config.gateway_url else
