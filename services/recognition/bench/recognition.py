@@ -37,15 +37,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from brass_recognition import DetectionConfig, Timings, train_library
-from brass_recognition.scenes import TrainingView, render_training_views
-from brass_recognition.scenes_dataset import SplitConfig, read_cases, write_split
-from brass_recognition.scenes_objects import OBJECTS_ROOT, library_labels
-from tqdm import tqdm
-
-from brass_datasets.render import Intrinsics
+from brass_recognition import DetectionConfig, ModelLibrary, Timings
+from brass_recognition.scenes import TrainingView
+from brass_recognition.scenes_dataset import SplitConfig
+from brass_recognition.scenes_objects import library_labels
 
 sys.path.insert(0, str(Path(__file__).parent))
+from recognition_inputs import (
+    add_training_arguments,
+    render_library_views,
+    split_cases,
+    train_timed,
+)
 from recognition_methods import BaselineMethod, RecognizerMethod
 from recognition_report import (
     detection_time_table,
@@ -100,17 +103,20 @@ def recognizer_setup(views: dict[str, list[TrainingView]], args: argparse.Namesp
                      notes: list[str]) -> RecognizerSetup | None:
     """The recognizer trained here, in the variants of Tables 2.3-2.7; None if training
     fails (the baseline's numbers still stand)."""
-    per_object: dict[str, Timings] = {}
-    start = time.perf_counter()
-    try:
-        library = train_library(views, args.out / "models", resolution=args.resolution,
-                                blending_examples=args.blending_examples, timings=per_object)
-    except Exception as exc:
-        notes.append(f"recognizer not run: training failed: {type(exc).__name__}: {exc}")
-        return None
-    total = time.perf_counter() - start
-    notes.append(f"recognizer trained on {len(views)} objects in {total:.0f} s "
-                 f"({total / len(views):.1f} s per object)")
+    if args.models is not None:
+        library, per_object, total = ModelLibrary.load(args.models), {}, 0.0
+        notes.append(f"recognizer loaded from {args.models}, not trained here (no Table 2.8)")
+    else:
+        try:
+            trained = train_timed(views, args.out / "models", resolution=args.resolution,
+                                  blending_examples=args.blending_examples,
+                                  progress=not args.quiet)
+        except Exception as exc:
+            notes.append(f"recognizer not run: training failed: {type(exc).__name__}: {exc}")
+            return None
+        library, per_object, total = trained.library, trained.per_object, trained.total_s
+        notes.append(f"recognizer trained on {len(views)} objects in {total:.0f} s "
+                     f"({total / len(views):.1f} s per object)")
     blended = library.blending is not None
     main: dict[str, Method] = {
         name: RecognizerMethod(name, library, config)
@@ -156,19 +162,15 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--single-scenes", type=int, default=None,
                         help="scenes of the single-object split (default: --scenes)")
     parser.add_argument("--library-size", type=int, default=35, help="objects (35)")
-    parser.add_argument("--width", type=int, default=640, help="image width, 4:3 (640)")
-    parser.add_argument("--views", type=int, default=36, help="training views per object")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--resolution", type=int, default=1,
-                        help="the recognizer's training resolution (pixel stride)")
-    parser.add_argument("--blending-examples", type=int, default=2000,
-                        help="simulated occlusions for the recognizer's blending SVM")
+    add_training_arguments(parser)
     parser.add_argument("--baseline-only", action="store_true",
                         help="do not train or run the recognizer")
+    parser.add_argument("--models", type=Path, default=None,
+                        help="load the recognizer's model library from this folder (an "
+                             "earlier run's OUT/models) instead of training it")
     parser.add_argument("--data", type=Path, default=Path("/tmp/brass_recognition_bench"),
                         help="where the splits are written as benchmark datasets")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
     return parser.parse_args()
 
 
@@ -189,13 +191,9 @@ def main() -> None:
     progress = not args.quiet
     notes: list[str] = []
     labels = library_labels(args.library_size)
-    k = Intrinsics.kinect(args.width, args.width * 3 // 4)
 
     start = time.perf_counter()
-    views = {label: render_training_views(OBJECTS_ROOT / label, n_views=args.views,
-                                          intrinsics=k, seed=args.seed)
-             for label in tqdm(labels, desc="training views", unit="object",
-                               disable=not progress, file=sys.stderr)}
+    views = render_library_views(labels, args.views, args.width, args.seed, progress)
     notes.append(f"training views: {args.views} per object for {len(labels)} objects in "
                  f"{time.perf_counter() - start:.0f} s")
 
@@ -210,8 +208,7 @@ def main() -> None:
     cases = {}
     for name, config in splits.items():
         start = time.perf_counter()
-        write_split(args.data / name, config, progress=progress)
-        cases[name] = read_cases(args.data / name)
+        cases[name] = split_cases(args.data / name, config, progress)
         notes.append(f"{name}: {len(cases[name])} scenes generated in "
                      f"{time.perf_counter() - start:.0f} s, written to {args.data / name}")
 
@@ -289,8 +286,9 @@ def recognizer_tables(runs: dict[str, dict[str, MethodRun]], setup: RecognizerSe
         if name in runs["challenge"]}
     if not timed:
         timed = {"no blending": runs["challenge"]["recognizer [no blending]"]}
-    return [sparse_dense_table(sparse_dense), keypoint_blending_table(keypoint),
-            training_time_table(setup.per_object, setup.total_s, args.blending_examples),
+    training = ([training_time_table(setup.per_object, setup.total_s, args.blending_examples)]
+                if setup.per_object else [])
+    return [sparse_dense_table(sparse_dense), keypoint_blending_table(keypoint), *training,
             detection_time_table(timed)]
 
 

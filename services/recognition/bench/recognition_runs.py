@@ -43,6 +43,7 @@ class MethodRun:
     scores: list[SceneScore] = field(default_factory=list)
     swept: list[list[SceneScore]] = field(default_factory=list)   # [scene][threshold]
     seconds: list[float] = field(default_factory=list)
+    cpu_seconds: list[float] = field(default_factory=list)   # the process's, all threads
     steps: list[dict[str, float]] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
 
@@ -87,14 +88,16 @@ def run_method(method: Method, split: str, cases: list[Any], progress: bool) -> 
     width = len(method.sweep_spec.values)
     for case in tqdm(cases, desc=f"{method.name} on {split}", unit="scene",
                      disable=not progress, file=sys.stderr):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         try:
             found = method.detect(case.cloud)
             run.seconds.append(time.perf_counter() - start)
+            run.cpu_seconds.append(time.process_time() - cpu)
             swept = method.sweep(case.cloud)
         except Exception as exc:  # a failed scene is scored, never dropped
             if len(run.seconds) == len(run.scores):
                 run.seconds.append(time.perf_counter() - start)
+                run.cpu_seconds.append(time.process_time() - cpu)
             run.scores.append(failed_scene(case.truth))
             run.swept.append([failed_scene(case.truth)] * width)
             run.errors.append(f"{case.case}: {type(exc).__name__}: {exc}")
