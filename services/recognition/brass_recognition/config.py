@@ -66,7 +66,10 @@ class DetectionConfig:
     height_noise_per_m2: float = 0.002
     max_height_m: float = 0.5
     cluster_gap_m: float = 0.012      # neighbouring pixels further apart start a new cluster
-    min_cluster_points: int = 150
+    # the smallest cluster that can be declared: min_inliers RANSAC inliers need that many
+    # textured queries, one per query_stride_px^2 pixels (5 x 9 = 45 px); at 150 px, objects
+    # mostly hidden behind others (130-149 px seen) were never scored
+    min_cluster_points: int = 50
     mask_border_px: int = 15
     knn: int = 24                     # descriptor neighbours over the whole library
     max_match_distance: float = 0.7   # SIFT correspondences further apart are not used

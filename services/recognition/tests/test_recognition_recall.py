@@ -1,7 +1,8 @@
 """Objects the recognizer used to miss, measured on the bench's scenes: flat objects cut
-away with the table, the top of a box taken for the table, a wrong object's RANSAC score
-vetoing the right one, and small objects with too few dense queries; and the false alarm
-that finding thin objects brought, a lookalike reported as a second copy."""
+away with the table, objects mostly hidden (too few pixels for a cluster), the top of a box
+taken for the table, a wrong object's RANSAC score vetoing the right one, and small objects
+with too few dense queries; and the false alarm that finding thin objects brought, a
+lookalike reported as a second copy."""
 
 from __future__ import annotations
 
@@ -43,6 +44,16 @@ def test_a_marker_lying_flat_on_a_noisy_table_is_its_own_cluster():
     found = segments(organized(depth), DetectionConfig())
     assert len(found) == 1
     assert (found[0] & marker).sum() >= 0.8 * marker.sum()
+
+
+def test_the_visible_corner_of_an_object_hidden_behind_another_is_a_cluster():
+    depth = noisy_table(2)
+    corner = np.zeros((H, W), bool)
+    corner[300:308, 200:210] = True          # 80 px of a glue stick, the rest behind a box
+    depth[corner] -= 0.03
+    found = segments(organized(depth), DetectionConfig())
+    assert len(found) == 1                   # and no cluster of the table's noise
+    assert (found[0] & corner).sum() >= 0.8 * corner.sum()
 
 
 def test_the_top_of_a_box_on_the_table_is_not_taken_for_the_table():
