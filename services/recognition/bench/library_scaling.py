@@ -132,18 +132,23 @@ def scaling_table(runs: list[SizeRun]) -> str:
     return "\n".join(lines)
 
 
+def step_means(runs: list[SizeRun]) -> tuple[list[dict[str, float]], list[str]]:
+    """Each size's mean seconds per scene for each step of Table 2.9, and the steps, the
+    costliest with the largest library first."""
+    means = [r.run.mean_steps() for r in runs]
+    steps = sorted({step for m in means for step in m}, key=lambda s: -means[-1].get(s, 0.0))
+    return means, steps
+
+
 def steps_table(runs: list[SizeRun]) -> str:
     """Table 2.9's steps, mean seconds per scene, one column per library size."""
-    means = {r.objects: r.run.mean_steps() for r in runs}
-    steps = sorted({step for m in means.values() for step in m},
-                   key=lambda step: -means[runs[-1].objects].get(step, 0.0))
-    header = "".join(f" {f'{n} objects':>11s}" for n in means)
+    means, steps = step_means(runs)
+    header = "".join(f" {f'{r.objects} objects':>11s}" for r in runs)
     lines = ["detection steps, mean seconds per scene", f"{'step':36s}{header}"]
     for step in steps:
-        lines.append(f"{step:36s}" + "".join(f" {m.get(step, 0.0):11.3f}"
-                                             for m in means.values()))
+        lines.append(f"{step:36s}" + "".join(f" {m.get(step, 0.0):11.3f}" for m in means))
     lines.append(f"{'sum of the steps':36s}" + "".join(f" {sum(m.values()):11.3f}"
-                                                       for m in means.values()))
+                                                       for m in means))
     lines.append(f"{'wall clock':36s}" + "".join(f" {r.seconds.mean:11.3f}" for r in runs))
     return "\n".join(lines)
 
@@ -153,7 +158,7 @@ def verdict(seconds: float, target: float) -> str:
 
 
 def targets(trained: TrainedLibrary, runs: list[SizeRun]) -> list[str]:
-    """Issue 5's two speed targets against this run."""
+    """The two speed targets against this run."""
     largest = runs[-1]
     objects = len(trained.per_object)
     if largest.objects == len(LIBRARY_ORDER):
@@ -181,8 +186,7 @@ def seconds_plot(runs: list[SizeRun], path: Path) -> None:
     ax.plot(sizes, [r.seconds.median for r in runs], "^-", label="wall clock, median")
     ax.plot(sizes, [r.seconds.p90 for r in runs], "s--", label="wall clock, p90")
     ax.plot(sizes, [r.cpu_seconds.mean for r in runs], "d-.", label="CPU time, mean")
-    means = [r.run.mean_steps() for r in runs]
-    steps = sorted({s for m in means for s in m}, key=lambda s: -means[-1].get(s, 0.0))
+    means, steps = step_means(runs)
     for step in steps[:4]:
         ax.plot(sizes, [m.get(step, 0.0) for m in means], ":", marker=".", label=step)
     ax.axhline(SCENE_TARGET_S, color="red", linewidth=0.8, label="target at 35 objects")
