@@ -148,6 +148,13 @@ def test_call_credentials_cannot_be_forged_or_outlive_their_call():
     expired = sign_call_credential(secret, "alice", int(time.time() * 1000) - 1, [])
     with pytest.raises(brass.Unauthorized, match="expired with the call"):
         verify_call_credential(secret, expired)
+    # names that JSON must escape, and a second credential of the same caller and route
+    odd = 'o"dd\\name \u00e9'
+    for deadline in (later, later + 1):
+        who = verify_call_credential(secret, sign_call_credential(secret, odd, deadline,
+                                                                  ["a/b@1.0.0", 'c/"d@2']))
+        assert who is not None and (who.name, who.chain, who.deadline_ms) == (
+            odd, ("a/b@1.0.0", 'c/"d@2'), deadline)
 
 
 def test_a_call_credential_only_calls(platform):

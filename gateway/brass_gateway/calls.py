@@ -13,11 +13,13 @@ import json
 import logging
 import os
 import time
+from collections.abc import AsyncIterator
 from functools import lru_cache
 from typing import Any
 
 from fastapi import Request, Response
 from starlette.concurrency import run_in_threadpool
+from starlette.requests import ClientDisconnect
 
 from brass import _keys
 from brass._codec import Encoding, decode, decode_binary, encode, encode_binary
@@ -41,9 +43,22 @@ BODY_KEYS = {"inputs", "data_mapping", "timeout_s"}
 _service_ref = lru_cache(maxsize=4096)(ServiceRef.parse)  # every call parses its route
 
 
+def headers_of(request: Request) -> dict[str, str]:
+    """The request's headers as a dict, built once per request (the first of a repeated
+    name wins, as with Starlette's ``Headers.get``): a call reads about ten of them, and
+    each lookup in Starlette's ``Headers`` scans the whole list."""
+    scope = request.scope
+    found = scope.get("brass.headers")
+    if found is None:
+        found = scope["brass.headers"] = {
+            name.decode("latin-1"): value.decode("latin-1")
+            for name, value in reversed(scope["headers"])}
+    return found  # type: ignore[no-any-return]
+
+
 def request_id(request: Request) -> tuple[str, bool]:
     """The call's id, and whether the client chose it (a retry may reuse it)."""
-    given = request.headers.get("x-request-id", "")
+    given = headers_of(request).get("x-request-id", "")
     if 8 <= len(given) <= 64 and given.isalnum():
         return given, True
     return _new_id(), False
@@ -67,7 +82,7 @@ _new_id = _RandomIds()
 
 
 def reply_encoding(request: Request, sent: Encoding) -> Encoding:
-    accept = request.headers.get("accept", "")
+    accept = headers_of(request).get("accept", "")
     if "msgpack" in accept:
         return Encoding.BINARY
     if "json" in accept:
@@ -75,10 +90,25 @@ def reply_encoding(request: Request, sent: Encoding) -> Encoding:
     return sent
 
 
+async def _pieces(request: Request) -> AsyncIterator[bytes]:
+    """The body's pieces straight from ``receive`` (what ``Request.stream`` does, without
+    its bookkeeping)."""
+    receive = request.receive
+    while True:
+        message = await receive()
+        if message["type"] == "http.disconnect":
+            raise ClientDisconnect()
+        piece = message.get("body", b"")
+        if piece:
+            yield piece
+        if not message.get("more_body", False):
+            return
+
+
 async def read_body(request: Request, limit: int) -> bytes:
     _declared_length(request, limit)
     chunks, size = [], 0
-    async for chunk in request.stream():
+    async for chunk in _pieces(request):
         size += len(chunk)
         if size > limit:
             raise PayloadTooLarge(f"request body is over the limit of {limit} bytes")
@@ -87,7 +117,7 @@ async def read_body(request: Request, limit: int) -> bytes:
 
 
 def _declared_length(request: Request, limit: int) -> int | None:
-    declared = request.headers.get("content-length")
+    declared = headers_of(request).get("content-length")
     if declared is None or not declared.isdigit():
         return None
     if int(declared) > limit:
@@ -115,7 +145,7 @@ async def read_body_to_payload(state: GatewayState, request: Request,
         attach = request.scope.get("extensions", {}).get(BODY_SINK)
         if attach is not None:  # the parser writes the pieces (http_protocol)
             attach(sink)
-        async for piece in request.stream():  # the pieces without a sink
+        async for piece in _pieces(request):  # the pieces without a sink
             sink(piece)
         if sink.error is not None:
             raise sink.error
@@ -231,18 +261,19 @@ async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
 
 async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool, ns: str,
                 name: str, version: str, method: str) -> Response:
-    identity = await state.identify(request.headers.get("authorization"))
+    headers = headers_of(request)
+    identity = await state.identify(headers.get("authorization"))
     ref = _service_ref(f"{ns}/{name}@{version}")
     authorize(identity, Action.CALL, ref.qualified_name)
     assert identity is not None and state.limits is not None
     state.limits.take(identity.name, exempt=identity.is_admin)
     manifest = await state.catalog.resolve(ref, identity)  # private ones of others: 404
     spec = find_method(manifest, method)
-    mode = request.query_params.get("mode", "sync")
+    mode = request.query_params.get("mode", "sync") if request.scope["query_string"] else "sync"
     if mode not in ("sync", "job"):
         raise BadRequest(f"mode {mode!r}: expected 'sync' or 'job'")
-    ros = RosCall.negotiate(request.headers, spec)  # ROS message bodies and replies
-    sent = ros.sent or Encoding.from_content_type(request.headers.get("content-type"))
+    ros = RosCall.negotiate(headers, spec)  # ROS message bodies and replies
+    sent = ros.sent or Encoding.from_content_type(headers.get("content-type"))
     answer = reply_encoding(request, sent)
     body_ref = None
     if not ros.body and _streams_to_payload(state, request, sent):
@@ -290,12 +321,13 @@ async def _forward(state: GatewayState, request: Request, rid: str, chosen_id: b
         state.payloads.delete(body_ref)  # the inputs changed form: send the new encoding
         body_ref = None
     del tree, inputs, body  # views into a mapped body: let it go once forwarded
-    deadline_ms = int((time.time() + (timeout_s if mode != "job" else _keys.JOB_TTL_S)) * 1000)
+    now = time.time()
+    deadline_ms = int((now + (timeout_s if mode != "job" else _keys.JOB_TTL_S)) * 1000)
     fields = {_keys.F_ID: rid, _keys.F_METHOD: spec.name,
               _keys.F_MAPPING: json.dumps(mapping) if mapping else "{}",
               _keys.F_IDENTITY: identity.name,
-              _keys.F_DEADLINE: int((time.time() + timeout_s) * 1000),
-              _keys.F_CHAIN: json.dumps(chain),
+              _keys.F_DEADLINE: int((now + timeout_s) * 1000),
+              _keys.F_CHAIN: _chain_json(tuple(chain)),
               _keys.F_CALL_AS: await state.call_credential(identity, deadline_ms, chain)}
     if chosen_id or mode == "job":
         fields[_keys.F_MAY_REPEAT] = "1"  # the worker checks it was not answered already
@@ -348,6 +380,11 @@ async def _run_pipeline(state: GatewayState, manifest: ServiceManifest, rid: str
     return Response(encode(tree, answer), media_type=answer.value, headers=headers)
 
 
+@lru_cache(maxsize=4096)
+def _chain_json(chain: tuple[str, ...]) -> str:
+    return json.dumps(list(chain))
+
+
 def call_chain(identity: Identity, service: str) -> list[str]:
     """The services a call comes through, ending with ``service``; a service's own call
     (``self.call``) back into a service on its chain, or past ``MAX_CALL_DEPTH``, is a 400."""
@@ -361,7 +398,7 @@ def call_chain(identity: Identity, service: str) -> list[str]:
 
 def _timeout(state: GatewayState, request: Request, tree: dict[str, Any],
              identity: Identity) -> float:
-    raw = request.headers.get("x-brass-timeout") or tree.get("timeout_s")
+    raw = headers_of(request).get("x-brass-timeout") or tree.get("timeout_s")
     value = state.settings.default_timeout_s
     if raw is not None:
         try:

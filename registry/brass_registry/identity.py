@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import lru_cache
 from typing import Any
 
 from brass import _keys
@@ -62,22 +63,41 @@ TOKEN_ID_LENGTH = 12
 CALL_CREDENTIAL_PREFIX = "brc1."
 
 
+@lru_cache(maxsize=4096)
+def _claims_around_deadline(identity: str, chain: tuple[str, ...]) -> tuple[str, str]:
+    """The JSON of a credential's claims before and after its deadline: every call signs
+    one, and only the deadline changes between the calls of one caller and route."""
+    return (f'{{"i":{json.dumps(identity)},"d":',
+            f',"c":{json.dumps(list(chain), separators=(",", ":"))}}}')
+
+
+@lru_cache(maxsize=8)
+def _keyed_mac(secret: bytes) -> Any:
+    # copied per use: naming the digest on each hmac.digest costs OpenSSL a lookup
+    return hmac.new(secret, digestmod=hashlib.sha256)
+
+
+def _mac(secret: bytes, claims: bytes) -> str:
+    mac = _keyed_mac(secret).copy()
+    mac.update(claims)
+    return str(mac.hexdigest())
+
+
 def sign_call_credential(secret: bytes, identity: str, deadline_ms: int,
                          chain: list[str]) -> str:
     """What a worker presents to the gateway for the calls its method makes: the end-user
     it acts for, until the call's deadline, through ``chain``. Only gateways know
     ``secret``, so a worker can neither forge one nor stretch it past its call."""
-    claims = base64.urlsafe_b64encode(json.dumps(
-        {"i": identity, "d": deadline_ms, "c": chain}, separators=(",", ":")).encode())
-    mac = hmac.digest(secret, claims, "sha256").hex()
-    return f"{CALL_CREDENTIAL_PREFIX}{claims.decode()}.{mac}"
+    before, after = _claims_around_deadline(identity, tuple(chain))
+    claims = base64.urlsafe_b64encode(f"{before}{int(deadline_ms)}{after}".encode())
+    return f"{CALL_CREDENTIAL_PREFIX}{claims.decode()}.{_mac(secret, claims)}"
 
 
 def verify_call_credential(secret: bytes, credential: str) -> Identity | None:
     """The identity a call credential stands for (call scope only), None if it is not
     one a gateway signed; Unauthorized once its call's deadline has passed."""
     claims, _, mac = credential.removeprefix(CALL_CREDENTIAL_PREFIX).rpartition(".")
-    expected = hmac.digest(secret, claims.encode(), "sha256").hex()
+    expected = _mac(secret, claims.encode())
     if not hmac.compare_digest(expected, mac):
         return None
     record = json.loads(base64.urlsafe_b64decode(claims))
@@ -144,12 +164,12 @@ class TokenStore:
     async def identify(self, token: str | None) -> Identity | None:
         if not token:
             return None
-        digest = token_digest(token)
-        cached = self._cache.get(digest)
+        # Remembered by the token itself: hashing it on every call cost more than the rest.
+        cached = self._cache.get(token)
         now = time.monotonic()
         if cached is not None and cached[0] > now:
             return cached[1]
-        raw = await self.redis.hget(_keys.TOKENS, digest)
+        raw = await self.redis.hget(_keys.TOKENS, token_digest(token))
         identity = None
         if raw is not None:
             record = json.loads(raw)
@@ -157,7 +177,7 @@ class TokenStore:
         if len(self._cache) >= IDENTITY_CACHE_SIZE:
             self._cache.clear()
         # Unknown tokens are cached too, so a flood of bad tokens cannot hammer Redis.
-        self._cache[digest] = (now + IDENTITY_CACHE_S, identity)
+        self._cache[token] = (now + IDENTITY_CACHE_S, identity)
         return identity
 
 

@@ -168,20 +168,38 @@ class Json(BrassType):
         return value
 
 
+# Exactly these types are JSON leaves that need no further look (bool and None included);
+# anything else (floats, containers, subclasses) takes the checks below.
+_PLAIN_LEAVES = frozenset({str, int, bool, type(None)})
+
+
 def _check_json(value: Any, where: str, depth: int) -> None:
+    """Every call validates its Json inputs and outputs, so the common cases (plain leaves,
+    finite floats, dicts and lists of them) are decided by exact type without a call per
+    leaf."""
     if depth > 64:
         raise ValidationError(f"{where}: Json nested deeper than 64 levels")
-    if isinstance(value, dict):
+    kind = type(value)
+    if (kind is dict or kind is list) and value and depth == 64:
+        raise ValidationError(f"{where}: Json nested deeper than 64 levels")  # its items
+    if kind is dict:
         for key, item in value.items():
-            if not isinstance(key, str):
+            if type(key) is not str and not isinstance(key, str):
                 raise ValidationError(f"{where}: Json object keys must be strings")
-            _check_json(item, where, depth + 1)
-    elif isinstance(value, list):
+            if type(item) not in _PLAIN_LEAVES:
+                _check_json(item, where, depth + 1)
+    elif kind is list:
         for item in value:
-            _check_json(item, where, depth + 1)
-    elif isinstance(value, float) and not math.isfinite(value):
-        raise ValidationError(f"{where}: Json numbers must be finite")
-    elif not (value is None or isinstance(value, (str, int, float, bool))):
+            if type(item) not in _PLAIN_LEAVES:
+                _check_json(item, where, depth + 1)
+    elif kind in _PLAIN_LEAVES:
+        pass
+    elif isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValidationError(f"{where}: Json numbers must be finite")
+    elif isinstance(value, dict | list):  # subclasses: checked the same way
+        _check_json(dict(value) if isinstance(value, dict) else list(value), where, depth)
+    elif not isinstance(value, (str, int, bool)):
         raise ValidationError(f"{where}: expected Json, got {describe(value)}")
 
 

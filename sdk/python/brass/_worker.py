@@ -486,8 +486,8 @@ class Worker:
             self.finish_sha = self.redis.script_load(_FINISH)
             self._flush([f for f, r in zip(ready, results) if _is_noscript(r)])
         self._after_flush(ready, results)
-        self.inflight = [e for e in self.inflight if e not in {f.entry_id.decode()
-                                                               for f in ready}]
+        answered = {f.entry_id.decode() for f in ready}
+        self.inflight = [e for e in self.inflight if e not in answered]
         # [[stream, [[id, [field, value, ...]], ...]]], or None when the block timed out
         return [(entry_id, dict(zip(flat[::2], flat[1::2])))
                 for _, entries in read or [] for entry_id, flat in entries if flat]

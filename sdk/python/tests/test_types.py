@@ -3,6 +3,8 @@ decoding of wire data and validation messages that name the location."""
 
 from __future__ import annotations
 
+import collections
+import enum
 import math
 from collections.abc import Callable
 from typing import Any
@@ -338,13 +340,40 @@ def test_invalid_wire_values_name_location_and_expectation(name: str) -> None:
         assert fragment in info.value.message, (fragment, info.value.message)
 
 
-def test_json_nested_too_deeply_is_rejected() -> None:
-    tree: Any = 1
-    for _ in range(70):
-        tree = [tree]
+def nested(levels: int, leaf: Any, in_dicts: bool = False) -> Any:
+    tree = leaf
+    for _ in range(levels):
+        tree = {"k": tree} if in_dicts else [tree]
+    return tree
 
-    with pytest.raises(brass.ValidationError, match="input 'config'.*64"):
-        Json.from_wire(tree, "input 'config'")
+
+@pytest.mark.parametrize("in_dicts", [False, True])
+def test_json_nested_too_deeply_is_rejected(in_dicts: bool) -> None:
+    assert Json.from_wire(nested(64, 1, in_dicts), "input 'config'") == nested(64, 1, in_dicts)
+    for levels in (65, 70):
+        with pytest.raises(brass.ValidationError, match="input 'config'.*64"):
+            Json.from_wire(nested(levels, 1, in_dicts), "input 'config'")
+
+
+class _Level(enum.IntEnum):
+    LOW = 1
+
+
+def test_json_accepts_subclasses_of_its_types_and_checks_inside_them() -> None:
+    value = {"ordered": collections.OrderedDict(a=[np.float64(0.5), _Level.LOW]),
+             "flag": True, "none": None}
+    assert Json.from_wire(value, "input 'config'") is value
+    with pytest.raises(brass.ValidationError, match="finite"):
+        Json.from_wire(collections.OrderedDict(a=[np.float64("nan")]), "input 'config'")
+    with pytest.raises(brass.ValidationError, match="keys"):
+        Json.from_wire([collections.OrderedDict({2: "b"})], "input 'config'")
+
+
+@pytest.mark.parametrize("value", [(1, 2), {"a": (1,)}, [[{"b": np.int64(3)}]], {"c": b"x"},
+                                   [1.0, math.inf]])
+def test_json_rejects_what_json_cannot_hold_at_any_depth(value: Any) -> None:
+    with pytest.raises(brass.ValidationError, match="input 'config'"):
+        Json.from_wire(value, "input 'config'")
 
 
 @pytest.mark.parametrize(
