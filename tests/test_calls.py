@@ -12,7 +12,7 @@ import pytest
 from brass_test_services import Echo, Failing
 
 import brass
-from brass._codec import Encoding, encode_binary
+from brass._codec import Encoding, decode_binary, encode_binary
 from brass._payloads import default_payload_dir
 
 
@@ -63,7 +63,42 @@ def test_large_cloud_travels_out_of_band(echo):
     requests = [c for c in commands if c.startswith("XADD brass:stream:test/echo@1.0.0")]
     replies = [c for c in commands if c.startswith("XADD brass:replies:")]
     assert requests and "body_ref" in requests[-1] and len(requests[-1]) < 2000
-    assert replies and len(replies[-1]) < 2000  # the stream carried control only
+    assert all(len(reply) < 2000 for reply in replies)  # the reply's body: a payload file
+
+
+def _small_call(platform, request_id=None):
+    headers = {"content-type": Encoding.BINARY.value, "accept": Encoding.BINARY.value}
+    if request_id:
+        headers["x-request-id"] = request_id
+    with platform.http() as http:
+        answer = http.post("/v1/services/test/echo/1.0.0/echo_cloud", headers=headers,
+                           content=encode_binary({"inputs": {
+                               "point_cloud": brass.PointCloud.to_wire(organized_cloud(4, 4)),
+                               "note": "direct"}}))
+    assert answer.status_code == 200, answer.text
+    return decode_binary(answer.content)
+
+
+def test_replies_come_straight_from_the_worker_unless_the_client_may_repeat_the_call(echo):
+    """A worker sharing the gateway's payload folder answers on the gateway's socket there,
+    and its finish script leaves the reply stream out (brass._direct). A request whose id
+    the client chose may be sent again: its reply comes through the stream, from the
+    script that writes the done marker."""
+    with echo.redis_commands() as commands:
+        first = _small_call(echo)
+    requests = [c for c in commands if c.startswith("XADD brass:stream:test/echo@1.0.0")]
+    assert len(requests) == 1 and ' reply_socket ' in requests[0]
+    assert not [c for c in commands if c.startswith("XADD brass:replies:")]
+    assert first["outputs"]["note"] == "direct"
+
+    chosen = "chosen0123456789"
+    with echo.redis_commands() as commands:
+        again = _small_call(echo, chosen)
+    requests = [c for c in commands if c.startswith("XADD brass:stream:test/echo@1.0.0")]
+    assert len(requests) == 1 and ' may_repeat ' in requests[0]
+    assert ' reply_socket ' not in requests[0]
+    assert len([c for c in commands if c.startswith("XADD brass:replies:")]) == 1
+    assert again["meta"]["request_id"] == chosen
 
 
 def test_large_calls_reuse_the_files_of_earlier_ones_and_return_only_their_own(echo):

@@ -88,7 +88,8 @@ async def _start(settings: GatewaySettings) -> GatewayState:
     sync_redis = redis_sync.Redis.from_url(settings.redis_url)
     catalog = CachedCatalog(redis)
     await catalog.start()
-    broker = Broker(redis, settings.gateway_id, settings.redis_url)
+    broker = Broker(redis, settings.gateway_id, settings.redis_url,
+                    settings.reply_socket)
     await broker.start()
     state = GatewayState(settings=settings, redis=redis, catalog=catalog, broker=broker,
                          payloads=make_payload_store(settings, sync_redis),

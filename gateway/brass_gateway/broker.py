@@ -1,16 +1,20 @@
 """The gateway's side of the broker: requests go onto service streams in batches, and one
 dispatcher per gateway process reads this gateway's reply stream and wakes the waiting
-calls (DESIGN.md, "One call, end to end")."""
+calls; workers that share the payload folder answer on this gateway's socket there instead
+(``brass._direct``; DESIGN.md, "One call, end to end")."""
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from brass import _keys
+from brass._direct import FrameReader
 from brass._exceptions import DeadlineExceeded, ServiceUnavailable
 from brass_registry.autoscaler import WAKE_CHANNEL, scales_from_zero
 
@@ -41,10 +45,35 @@ class Reply:
     body_ref: str | None
 
 
+class _DirectReplies(asyncio.Protocol):
+    """One worker's connection to this gateway's reply socket."""
+
+    def __init__(self, deliver: Any) -> None:
+        self.deliver = deliver
+        self.reader = FrameReader()
+        self.transport: asyncio.BaseTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport
+
+    def data_received(self, data: bytes) -> None:
+        try:
+            for reply in self.reader.feed(data):
+                self.deliver(*reply)
+        except ValueError as exc:
+            log.warning("closing a direct reply connection: %s", exc)
+            assert self.transport is not None
+            self.transport.close()
+
+
 class Broker:
-    def __init__(self, redis: Any, gateway_id: str, redis_url: str) -> None:
+    def __init__(self, redis: Any, gateway_id: str, redis_url: str,
+                 reply_socket: Path | None = None) -> None:
         self.redis = redis
         self.redis_url = redis_url
+        # where workers sharing the payload folder answer this gateway's calls directly
+        self.reply_socket = reply_socket
+        self._reply_server: asyncio.AbstractServer | None = None
         self._sender: RespConnection | None = None
         self.reply_stream = _keys.replies(gateway_id)
         self.waiting: dict[str, asyncio.Future[Reply]] = {}
@@ -60,11 +89,28 @@ class Broker:
         self._sender = await RespConnection.open(self.redis_url)
         self._dispatcher = asyncio.create_task(self._dispatch())
         self._watcher = asyncio.create_task(self._watch_queues())
+        if self.reply_socket is not None:
+            await self._listen(self.reply_socket)
+
+    async def _listen(self, path: Path) -> None:
+        try:
+            path.unlink(missing_ok=True)
+            self._reply_server = await asyncio.get_running_loop().create_unix_server(
+                lambda: _DirectReplies(self._deliver), str(path))
+            os.chmod(path, 0o660)  # the workers' group (worker_user): they connect by name
+        except OSError as exc:  # too long a path, a read-only folder: the stream serves
+            log.warning("no direct replies on %s (%s); replies come through the stream",
+                        path, exc)
+            self.reply_socket = None
 
     async def stop(self) -> None:
         for task in (self._dispatcher, self._watcher):
             if task:
                 task.cancel()
+        if self._reply_server is not None:
+            self._reply_server.close()
+            assert self.reply_socket is not None
+            self.reply_socket.unlink(missing_ok=True)
         if self._sender is not None:
             self._sender.close()
         await self.redis.delete(self.reply_stream)
@@ -131,8 +177,13 @@ class Broker:
         self.waiting[request_id] = future
         self.in_flight[service] = self.in_flight.get(service, 0) + 1
         timer = loop.call_later(timeout_s, _expire, future, service, request_id, timeout_s)
+        fields = {**fields, _keys.F_REPLY_TO: self.reply_stream}
+        if self.reply_socket is not None and _keys.F_MAY_REPEAT not in fields:
+            # a request the client may send again is answered after its done marker: the
+            # stream's reply comes from the finish script itself
+            fields[_keys.F_REPLY_SOCKET] = self.reply_socket.name
         try:
-            await self.enqueue(service, {**fields, _keys.F_REPLY_TO: self.reply_stream})
+            await self.enqueue(service, fields)
             return await future
         finally:
             timer.cancel()
@@ -160,19 +211,19 @@ class Broker:
             for _, entries in result or []:
                 for entry_id, flat in entries:
                     last = entry_id
-                    self._deliver(dict(zip(flat[::2], flat[1::2])))
+                    reply = dict(zip(flat[::2], flat[1::2]))
+                    self._deliver(reply[b"id"].decode(), int(reply[b"status"]),
+                                  reply.get(b"body") or None,
+                                  (reply.get(b"body_ref") or b"").decode() or None)
             # Let the woken calls write their responses before the next read wakes Redis,
             # which on a busy host could take the CPU first.
             await asyncio.sleep(0)
 
-    def _deliver(self, fields: dict[bytes, bytes]) -> None:
-        rid = fields[b"id"].decode()
+    def _deliver(self, rid: str, status: int, body: bytes | None, body_ref: str | None) -> None:
         future = self.waiting.get(rid)
         if future is None or future.done():
-            return  # the caller gave up (504) before the reply came
-        ref = fields.get(b"body_ref") or b""
-        future.set_result(Reply(int(fields[b"status"]), fields.get(b"body") or None,
-                                ref.decode() or None))
+            return  # the caller gave up (504) before the reply came, or it came already
+        future.set_result(Reply(status, body, body_ref))
 
     # -- liveness
     async def require_live_worker(self, service: str) -> None:

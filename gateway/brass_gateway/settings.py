@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from brass._config import BrassHome
+from brass._direct import socket_name
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,9 @@ class GatewaySettings:
     # Same-host dataset transfers by file descriptor (brass_registry.local_transfer); off,
     # clients on this machine push and pull over HTTP like any other.
     transfer_socket: bool = True
+    # Workers that share the payload folder answer on this gateway's socket there
+    # (brass._direct); off, every reply comes through the gateway's reply stream.
+    direct_replies: bool = True
     gateway_id: str = field(default_factory=lambda: f"gw-{os.getpid()}-{secrets.token_hex(3)}")
 
     @classmethod
@@ -45,6 +49,7 @@ class GatewaySettings:
             "rate_burst": float(os.environ.get("BRASS_RATE_BURST", 2000)),
             "max_queue": int(os.environ.get("BRASS_MAX_QUEUE", 10_000)),
             "transfer_socket": os.environ.get("BRASS_TRANSFER_SOCKET", "1") != "0",
+            "direct_replies": os.environ.get("BRASS_DIRECT_REPLIES", "1") != "0",
         }
         if os.environ.get("BRASS_PAYLOAD_DIR"):
             values["payload_dir"] = Path(os.environ["BRASS_PAYLOAD_DIR"])
@@ -52,3 +57,13 @@ class GatewaySettings:
             values["materialize_cache"] = Path(os.environ["BRASS_GATEWAY_MATERIALIZE"])
         values.update(overrides)
         return cls(**values)  # type: ignore[arg-type]
+
+    @property
+    def reply_socket(self) -> Path | None:
+        """Where the workers answer this gateway directly (None: through the stream)."""
+        if self.payload_dir is None or not self.direct_replies:
+            return None
+        try:
+            return self.payload_dir / socket_name(self.gateway_id)
+        except ValueError:  # an operator's gateway id that is no file name
+            return None

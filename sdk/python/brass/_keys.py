@@ -85,6 +85,7 @@ F_MAY_REPEAT = "may_repeat"  # the client chose the id: it may send the same req
 F_CALL_AS = "call_as"  # the credential a worker's own calls (self.call) go to the gateway with
 F_BODY_KEPT = "body_kept"  # "1": the gateway keeps the body's payload file; leave it
 F_REPLY_INTO = "reply_into"  # a kept payload file to write a large reply over
+F_REPLY_SOCKET = "reply_socket"  # the gateway's socket in the payload folder (_direct)
 # fields of a reply entry (besides F_ID, F_BODY, F_BODY_REF)
 F_STATUS = "status"
 

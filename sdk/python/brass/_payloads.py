@@ -21,6 +21,7 @@ import hashlib
 import mmap
 import os
 import secrets
+import stat
 import time
 from pathlib import Path
 from typing import Protocol
@@ -112,7 +113,9 @@ class FilePayloadStore:
         removed = 0
         for path in self.directory.iterdir():
             try:
-                if path.stat().st_mtime < cutoff:
+                info = path.lstat()
+                # payloads are regular files; the gateways' reply sockets live here too
+                if stat.S_ISREG(info.st_mode) and info.st_mtime < cutoff:
                     path.unlink()
                     removed += 1
             except FileNotFoundError:

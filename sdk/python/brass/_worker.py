@@ -26,6 +26,7 @@ from typing import Any
 from . import _keys
 from ._codec import decode_binary, encode_binary_parts
 from ._context import CallContext
+from ._direct import DirectReplies, frame
 from ._exceptions import (
     BrassError,
     Cancelled,
@@ -117,6 +118,7 @@ class Worker:
         self.call_time_ema_s = 0.0
         self._datasets: Any = None
         self._peers: PeerCaller | GatewayPeerCaller | None = None
+        self.direct = DirectReplies(config.payload_dir)
 
     # -- lifecycle
     def run(self) -> None:
@@ -156,6 +158,7 @@ class Worker:
             with contextlib.suppress(redis_lib.RedisError, ConnectionError):
                 self._flush(ready)
                 self.redis.zrem(_keys.workers(self.config.service), self.config.worker_id)
+            self.direct.close()
 
     def stop(self, *_: Any) -> None:
         self.stopping.set()
@@ -228,6 +231,8 @@ class Worker:
                 rid = fields[_keys.F_ID].decode()
                 ready.append(self._prepare_finish(entry_id, rid, {}, "", 0, {}))
                 continue
+            if redelivered:  # another worker may answer it too: only the script decides
+                fields.pop(_keys.F_REPLY_SOCKET, None)
             started = time.monotonic()
             ready.append(self._answer(entry_id, fields))
             finished = time.monotonic()
@@ -455,13 +460,16 @@ class Worker:
         # answered, the body's file is deleted, unless the gateway keeps it for reuse
         body_ref = (fields.get(_keys.F_BODY_REF)
                     if fields.get(_keys.F_BODY_KEPT) != b"1" else None)
+        direct = fields.get(_keys.F_REPLY_SOCKET, b"").decode() if reply_to else ""
         return _Finish(entry_id, rid,
                        [_keys.done(self.config.service, rid), self.stream,
                         reply_to or self.stream, job_key or self.stream],
                        [_keys.GROUP, entry_id, self.config.worker_id, _keys.DONE_TTL_S, status,
                         b"" if ref else encoded, ref, rid, _keys.REPLY_STREAM_MAXLEN, state,
                         f"{time.time():.3f}"],
-                       ref or None, body_ref.decode() if body_ref else None)
+                       ref or None, body_ref.decode() if body_ref else None,
+                       frame(rid, status, b"" if ref else encoded, ref) if direct else None,
+                       direct)
 
     def _flush(self, ready: list[_Finish],
                then_read: bool = False) -> list[tuple[bytes, dict[bytes, bytes]]]:
@@ -469,6 +477,7 @@ class Worker:
         with ``then_read``, wait for the next requests: all in one round trip."""
         if not ready and not then_read:
             return []
+        self._reply_directly(ready)
         commands: list[tuple[Any, ...]] = [
             ("EVALSHA", self.finish_sha, len(f.keys), *f.keys, *f.args) for f in ready]
         if then_read:
@@ -492,14 +501,29 @@ class Worker:
         return [(entry_id, dict(zip(flat[::2], flat[1::2])))
                 for _, entries in read or [] for entry_id, flat in entries if flat]
 
+    def _reply_directly(self, ready: list[_Finish]) -> None:
+        """Write the replies that may go straight to their gateways' sockets (``_direct``);
+        their finish scripts then leave the reply stream out."""
+        by_socket: dict[str, list[_Finish]] = {}
+        for finish in ready:
+            if finish.direct_frame is not None and not finish.sent_directly:
+                by_socket.setdefault(finish.direct_socket, []).append(finish)
+        for name, finishes in by_socket.items():
+            if self.direct.send(name, [f.direct_frame for f in finishes]):  # type: ignore[misc]
+                for finish in finishes:
+                    finish.sent_directly = True
+                    finish.keys[2] = self.stream  # the script's "no reply stream"
+
     def _after_flush(self, ready: list[_Finish], results: list[Any]) -> None:
         for finish, result in zip(ready, results):
             if _is_noscript(result):
                 continue
             if isinstance(result, Exception):
                 log.error("writing the reply of %s failed: %s", finish.request_id, result)
-            if not result and finish.reply_ref:
-                self.payloads.delete(finish.reply_ref)  # a duplicate: its reply went first
+            if not result and finish.reply_ref and not finish.sent_directly:
+                # a duplicate: its reply went first (one sent directly may be in use: the
+                # payload sweeper collects it)
+                self.payloads.delete(finish.reply_ref)
             if finish.body_ref:
                 self.payloads.delete(finish.body_ref)
 
@@ -514,6 +538,9 @@ class _Finish:
     args: list[Any]
     reply_ref: str | None
     body_ref: str | None
+    direct_frame: bytes | None = None  # the reply for the gateway's socket, if it has one
+    direct_socket: str = ""
+    sent_directly: bool = False
 
 
 def _is_noscript(result: Any) -> bool:

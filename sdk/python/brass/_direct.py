@@ -1,0 +1,122 @@
+"""Replies straight from a worker to the gateway waiting for them (DESIGN.md, "One call, end
+to end").
+
+A gateway whose payload folder its workers share listens on a unix socket in that folder and
+names it in each request it may take a direct reply for. The worker writes the reply there
+before its finish script goes to Redis, and tells the script to leave the reply stream out:
+the call skips a hop through Redis both ways (the script's run and the gateway's read). The
+stream stays the way for everything else: requests a client may send again (their replies
+must follow the ``done`` marker), redelivered ones, peer calls, and any reply whose socket
+cannot be written.
+
+A frame is a 4-byte big-endian length and the msgpack array ``[request id, status, body,
+body ref]`` (a large body travels as a payload file named by ``body ref``, as on the
+stream).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import msgpack
+
+log = logging.getLogger("brass.direct")
+MAX_FRAME = 16 * 1024 * 1024  # bodies above the inline limit travel as payload files
+RETRY_AFTER_S = 5.0           # a socket that failed is not tried again for this long
+SEND_TIMEOUT_S = 1.0
+_SOCKET_NAME = re.compile(r"^\.replies-[A-Za-z0-9-]{1,64}\.sock$")
+
+
+def socket_name(gateway_id: str) -> str:
+    name = f".replies-{gateway_id}.sock"
+    if not _SOCKET_NAME.match(name):
+        raise ValueError(f"gateway id {gateway_id!r}: expected letters, digits and '-'")
+    return name
+
+
+def frame(request_id: str, status: int, body: bytes, body_ref: str) -> bytes:
+    packed = msgpack.packb([request_id, status, body, body_ref], use_bin_type=True)
+    return len(packed).to_bytes(4, "big") + packed
+
+
+class FrameReader:
+    """Splits a byte stream into decoded frames; a malformed one raises ValueError (after
+    the whole frames before it)."""
+
+    def __init__(self) -> None:
+        self.buffer = bytearray()
+
+    def feed(self, data: bytes) -> Iterator[tuple[str, int, bytes | None, str | None]]:
+        self.buffer += data
+        while len(self.buffer) >= 4:
+            size = int.from_bytes(self.buffer[:4], "big")
+            if size > MAX_FRAME:
+                raise ValueError(f"direct reply frame of {size} bytes (limit {MAX_FRAME})")
+            if len(self.buffer) < 4 + size:
+                return
+            packed = bytes(self.buffer[4:4 + size])
+            del self.buffer[:4 + size]
+            try:
+                rid, status, body, ref = msgpack.unpackb(packed, raw=False)
+                reply = (str(rid), int(status), bytes(body) or None, str(ref) or None)
+            except (ValueError, TypeError, msgpack.UnpackException) as exc:
+                raise ValueError(f"malformed direct reply frame ({exc})") from None
+            yield reply
+
+
+class DirectReplies:
+    """A worker's connections to the reply sockets of the gateways it answers."""
+
+    def __init__(self, payload_dir: Path | None) -> None:
+        self.payload_dir = payload_dir
+        self._sockets: dict[str, socket.socket] = {}
+        self._failed: dict[str, float] = {}
+
+    def send(self, name: str, frames: list[bytes]) -> bool:
+        """Whether ``frames`` were all written to the socket ``name`` (False: use the
+        stream)."""
+        connection = self._connection(name)
+        if connection is None:
+            return False
+        try:
+            connection.sendall(b"".join(frames))
+            return True
+        except OSError as exc:  # a partial frame may be out: the connection is done for
+            self._fail(name, exc)
+            return False
+
+    def _connection(self, name: str) -> socket.socket | None:
+        found = self._sockets.get(name)
+        if found is not None:
+            return found
+        if (self.payload_dir is None or not _SOCKET_NAME.match(name)
+                or time.monotonic() < self._failed.get(name, 0.0)):
+            return None
+        connection = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        connection.settimeout(SEND_TIMEOUT_S)
+        try:
+            connection.connect(str(self.payload_dir / name))
+        except OSError as exc:
+            connection.close()
+            self._fail(name, exc)
+            return None
+        self._sockets[name] = connection
+        return connection
+
+    def _fail(self, name: str, exc: Any) -> None:
+        log.info("direct replies to %s failed (%s); replying through the stream", name, exc)
+        connection = self._sockets.pop(name, None)
+        if connection is not None:
+            connection.close()
+        self._failed[name] = time.monotonic() + RETRY_AFTER_S
+
+    def close(self) -> None:
+        for connection in self._sockets.values():
+            connection.close()
+        self._sockets.clear()
