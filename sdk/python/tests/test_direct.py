@@ -107,3 +107,20 @@ def test_without_a_usable_socket_the_reply_goes_through_the_stream(folder, monke
     finally:
         replies.close()
         server.close()
+
+
+def test_the_payload_sweeper_leaves_a_gateways_reply_socket(folder):
+    import os
+
+    from brass._payloads import FilePayloadStore
+
+    store = FilePayloadStore(folder)
+    old = store.put(b"left behind")
+    server = _listen(folder / socket_name("gw-3-c"))
+    try:
+        for name in (old, socket_name("gw-3-c")):
+            os.utime(folder / name, (0, 0), follow_symlinks=False)
+        assert store.sweep(older_than_s=60) == 1
+        assert sorted(os.listdir(folder)) == [socket_name("gw-3-c")]
+    finally:
+        server.close()
