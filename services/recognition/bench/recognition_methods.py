@@ -21,6 +21,7 @@ import numpy as np
 from brass_recognition import DetectionConfig, ModelLibrary, Recognizer, StepTimes
 from brass_recognition.baseline_fpfh import BaselineConfig, FpfhBaseline
 from brass_recognition.blending import WITH_META, WITHOUT_META
+from brass_recognition.geometry import Plane
 from brass_recognition.recognizer import ClusterScores
 from brass_recognition.scenes import TrainingView
 from brass_recognition.views import Camera
@@ -88,12 +89,13 @@ class _RememberingRecognizer(Recognizer):
 
     def score_cluster(self, rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray,
                       camera: Camera, exclude: frozenset[int] = frozenset(),
-                      grid_offset: int = 0, times: StepTimes | None = None) -> ClusterScores:
+                      grid_offset: int = 0, times: StepTimes | None = None,
+                      table: Plane | None = None) -> ClusterScores:
         key = (mask.shape, hashlib.blake2b(np.packbits(mask).tobytes()).digest(), exclude,
-               grid_offset)
+               grid_offset, table is None)
         if key not in self.memo:
             self.memo[key] = super().score_cluster(rgb, xyz, mask, camera, exclude,
-                                                   grid_offset, times)
+                                                   grid_offset, times, table)
         return self.memo[key]
 
 

@@ -82,6 +82,10 @@ class DetectionConfig:
     epsilon_shape: float = 0.25
     ratio_color: float = 0.6
     min_inliers: int = 5
+    # poses that stand candidate objects on the table as on the turntable (resting.py), and
+    # this many more candidates by colour alone, for objects with no SIFT pose
+    resting_poses: bool = True
+    colour_candidates: int = 3
     use_shape: bool = True
     # off: no pose-based verification scores, declared by s^NN and the ratio test alone
     # (Table 2.6); blending needs them

@@ -12,7 +12,7 @@ import open3d as o3d
 
 from .config import TrainingConfig
 from .errors import RecognitionInputError
-from .geometry import fit_plane, organized_normals, transform
+from .geometry import Plane, fit_plane, organized_normals, transform
 from .views import IntrinsicsLike, ViewLike
 
 
@@ -38,16 +38,19 @@ def merge_views(views: Sequence[ViewLike], config: TrainingConfig) -> MergedClou
 
 
 def remove_table(cloud: MergedCloud, config: TrainingConfig,
-                 rng: np.random.Generator) -> MergedCloud:
-    """Drop the dominant plane when it is a support (most points on one side of it)."""
+                 rng: np.random.Generator) -> tuple[MergedCloud, Plane | None]:
+    """Drop the dominant plane when it is a support (most points on one side of it); the
+    support too, its normal pointing to the object's side (None without one)."""
     plane = fit_plane(cloud.points, config.table_distance_m, 300, rng)
     if plane is None or plane.inliers < 0.15 * len(cloud.points):
-        return cloud
+        return cloud, None
     side = plane.distance(cloud.points)
     off = np.abs(side) >= config.table_distance_m
-    above = side > 0 if (side[off] > 0).sum() >= (side[off] < 0).sum() else side < 0
-    keep = above & off
-    return MergedCloud(cloud.points[keep], cloud.normals[keep])
+    if (side[off] > 0).sum() < (side[off] < 0).sum():
+        plane = Plane(-plane.normal, -plane.offset, plane.inliers)
+        side = -side
+    keep = (side > 0) & off
+    return MergedCloud(cloud.points[keep], cloud.normals[keep]), plane
 
 
 def largest_cluster(cloud: MergedCloud, config: TrainingConfig) -> MergedCloud:

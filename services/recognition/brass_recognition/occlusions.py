@@ -11,6 +11,8 @@ import numpy as np
 
 from .blending import Example
 from .config import DetectionConfig, TrainingConfig
+from .errors import RecognitionInputError
+from .geometry import Plane
 from .recognizer import Recognizer
 from .segmentation import cluster_pixels, find_table, object_pixels
 
@@ -24,6 +26,14 @@ def _object_mask(view: Any, config: DetectionConfig, rng: np.random.Generator) -
     table = find_table(view.xyz, None, config, rng)
     masks = cluster_pixels(view.xyz, object_pixels(view.xyz, table, config), config, 20)
     return max(masks, key=lambda m: m.sum()) if masks else np.zeros(view.xyz.shape[:2], bool)
+
+
+def _turntable(view: Any, config: DetectionConfig, rng: np.random.Generator) -> Plane | None:
+    """The plane the object stands on in the view (for resting poses), if one is found."""
+    try:
+        return find_table(view.xyz, None, config, rng).plane
+    except RecognitionInputError:
+        return None
 
 
 def _occlude(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -52,6 +62,7 @@ def simulated_examples(library: Any, objects: Mapping[str, Sequence[Any]], count
     labels = held_out.labels
     queries = {label: views[1::2] or views for label, views in objects.items()}
     masks: dict[tuple[str, int], np.ndarray] = {}
+    tables: dict[tuple[str, int], Plane | None] = {}
     examples = []
     for n in range(count):
         truth = int(rng.integers(len(labels)))
@@ -60,6 +71,7 @@ def simulated_examples(library: Any, objects: Mapping[str, Sequence[Any]], count
         view = queries[label][view_index]
         if (label, view_index) not in masks:
             masks[label, view_index] = _object_mask(view, config, rng)
+            tables[label, view_index] = _turntable(view, config, rng)
         mask = _occlude(masks[label, view_index], rng) if masks[label, view_index].sum() else None
         if mask is None or mask.sum() < 20:
             continue
@@ -68,7 +80,8 @@ def simulated_examples(library: Any, objects: Mapping[str, Sequence[Any]], count
         imposter = rng.random() < IMPOSTER_FRACTION
         scores = recognizer.score_cluster(
             rgb, view.xyz, mask, view.camera, frozenset({truth}) if imposter else frozenset(),
-            grid_offset=int(rng.integers(config.query_stride_px)))
+            grid_offset=int(rng.integers(config.query_stride_px)),
+            table=tables[label, view_index])
         examples.append(Example(scores.evidence, None if imposter else truth))
         if progress and (n + 1) % 50 == 0:
             progress((n + 1) / count, f"{n + 1} simulated occlusions")

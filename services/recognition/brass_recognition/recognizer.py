@@ -10,14 +10,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .blending import ClusterEvidence, blended_scores
 from .config import DetectionConfig
 from .errors import RecognitionInputError
-from .geometry import invert, transform
+from .geometry import Plane, invert, transform
 from .model import ModelLibrary
 from .pose import ransac_pose
 from .queries import ClusterQueries, cluster_queries
+from .resting import RestingModel, resting_poses
 from .segmentation import cluster_pixels, find_table, object_pixels
 from .timing import StepTimes
 from .verification import verify
@@ -101,18 +103,29 @@ class Recognizer:
         for obj in library.objects:
             for model in obj.features.values():
                 _ = model.tree
+        self.resting = [RestingModel.of(obj) for obj in library.objects]
+        self._colour_trees: dict[int, Any] = {}
 
     # -- scoring -----------------------------------------------------------------------
 
     def score_cluster(self, rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray,
                       camera: Camera, exclude: frozenset[int] = frozenset(),
-                      grid_offset: int = 0, times: StepTimes | None = None) -> ClusterScores:
+                      grid_offset: int = 0, times: StepTimes | None = None,
+                      table: Plane | None = None) -> ClusterScores:
+        """Every candidate object's best pose for the cluster and its scores. With the
+        ``table`` (camera frame, normal up), resting poses (``resting``) compete with the
+        RANSAC pose, and a few objects whose colours the cluster shows are candidates even
+        without SIFT correspondences."""
         times = times if times is not None else StepTimes()
         cfg = self.config
         q = cluster_queries(rgb, xyz, mask, camera.fx, self.library.features, cfg, grid_offset,
                             times)
         start = time.perf_counter()
         correspondences = self._correspondences(q, exclude)
+        resting = table is not None and cfg.resting_poses and cfg.verification
+        if resting:
+            correspondences += self._colour_candidates(q, exclude | {o for o, _ in
+                                                                     correspondences})
         rng = np.random.default_rng(cfg.seed)
         objects, raw, poses = [], [], []
         for obj, (query_pts, model_pts) in correspondences:
@@ -122,26 +135,76 @@ class Recognizer:
             poses.append(hypothesis.camera_from_object)
             raw.append([hypothesis.inliers, 0, 0, 0])
         start = times.add("RANSAC pose estimation", start)
-        for row, (obj, pose) in enumerate(zip(objects, poses, strict=True)):
-            if raw[row][0] < 3 or not cfg.verification:
-                continue
-            model = self.library.objects[obj]
-            raw[row][1] = verify(model.feature(self.modality), pose, q.sift.points,
-                                 q.sift.descriptors, cfg.epsilon_3d_m, cfg.epsilon_sift)
-            start = times.add("Verification score, SIFT", start)
-            raw[row][2] = verify(model.feature("color"), pose, q.color.points,
-                                 q.color.descriptors, cfg.epsilon_3d_m, cfg.epsilon_color)
-            start = times.add("Verification score, color", start)
-            if cfg.use_shape:
-                raw[row][3] = verify(model.feature("shape"), pose, q.shape.points,
-                                     q.shape.descriptors, cfg.epsilon_3d_m, cfg.epsilon_shape)
-                start = times.add("Verification score, shape", start)
+        alternatives: list[list[np.ndarray]] = [[] for _ in objects]
+        if resting:
+            assert table is not None
+            for row, obj in enumerate(objects):
+                model = self.resting[obj]
+                if model is not None:
+                    alternatives[row] = [p for p, _ in resting_poses(model, table,
+                                                                     q.color.points)]
+            start = times.add("Resting poses", start)
+        if cfg.verification:
+            for row, obj in enumerate(objects):
+                candidates = ([poses[row]] if raw[row][0] >= 3 else []) + alternatives[row]
+                best, best_value = None, -1.0
+                for pose in candidates:
+                    scores = self._verify(obj, pose, q, times)
+                    value = float(np.sum(scores / np.maximum(
+                        [len(q.sift), len(q.color), len(q.shape)], 1)))
+                    if value > best_value:
+                        best, best_value = (pose, scores), value
+                if best is None:
+                    continue
+                # s^NN stays RANSAC's (the SIFT evidence for the object); the pose and its
+                # verification scores are the better of RANSAC's and the resting ones
+                poses[row], scores = best
+                raw[row][1:] = [int(v) for v in scores]
         ids = np.asarray(objects, np.int64)
         evidence = ClusterEvidence(
             ids, np.asarray(raw, float).reshape(-1, 4),
             np.array([len(q.sift), len(q.color), len(q.shape)], float), q.saturation,
             q.gradient_fraction, q.voxels / np.maximum(self.surface[ids], 1.0))
         return ClusterScores(q, evidence, np.asarray(poses).reshape(-1, 4, 4))
+
+    def _verify(self, obj: int, pose: np.ndarray, q: ClusterQueries,
+                times: StepTimes) -> np.ndarray:
+        """Algorithm 2's s^SIFT, s^color and s^shape of ``pose``."""
+        cfg, model = self.config, self.library.objects[obj]
+        start = time.perf_counter()
+        sift = verify(model.feature(self.modality), pose, q.sift.points, q.sift.descriptors,
+                      cfg.epsilon_3d_m, cfg.epsilon_sift)
+        start = times.add("Verification score, SIFT", start)
+        color = verify(model.feature("color"), pose, q.color.points, q.color.descriptors,
+                       cfg.epsilon_3d_m, cfg.epsilon_color)
+        start = times.add("Verification score, color", start)
+        shape = 0
+        if cfg.use_shape:
+            shape = verify(model.feature("shape"), pose, q.shape.points, q.shape.descriptors,
+                           cfg.epsilon_3d_m, cfg.epsilon_shape)
+            times.add("Verification score, shape", start)
+        return np.array([sift, color, shape], float)
+
+    def _colour_candidates(self, q: ClusterQueries, exclude: set[int] | frozenset[int]
+                           ) -> list[tuple[int, tuple[np.ndarray, np.ndarray]]]:
+        """Objects without SIFT correspondences here whose colours cover most of the
+        cluster's (an untextured cup), best first: candidates for resting poses only."""
+        if len(q.color) < 10:
+            return []
+        covered = []
+        for obj, model in enumerate(self.library.objects):
+            if obj in exclude or self.resting[obj] is None:
+                continue
+            tree = self._colour_trees.get(obj)
+            if tree is None:
+                tree = self._colour_trees[obj] = cKDTree(model.feature("color").descriptors)
+            dist, _ = tree.query(q.color.descriptors, k=1,
+                                 distance_upper_bound=self.config.epsilon_color)
+            covered.append((float(np.isfinite(dist).mean()), obj))
+        covered.sort(reverse=True)
+        empty = (np.zeros((0, 3)), np.zeros((0, 3)))
+        return [(obj, empty) for share, obj in covered[:self.config.colour_candidates]
+                if share >= self.config.ratio_color]
 
     def _correspondences(self, q: ClusterQueries, exclude: frozenset[int]
                          ) -> list[tuple[int, tuple[np.ndarray, np.ndarray]]]:
@@ -168,16 +231,24 @@ class Recognizer:
     def decide(self, scores: ClusterScores) -> tuple[int, float] | None:
         """Row of the declared object in ``scores`` and its score, or None."""
         e, cfg = scores.evidence, self.config
-        if len(e.objects) == 0 or e.raw[:, 0].max() < cfg.min_inliers:
+        if len(e.objects) == 0:
             return None
         if cfg.blending and self.library.blending is not None:
+            # a pose with too few RANSAC inliers may still be declared when most of the
+            # cluster's colours agree with it (an untextured object on a resting pose)
+            eligible = (e.raw[:, 0] >= cfg.min_inliers) | (
+                e.raw[:, 2] > cfg.ratio_color * max(e.query_counts[1], 10.0))
+            if not eligible.any():
+                return None
             blended = blended_scores(self.library.blending, e, cfg.metafeatures)
-            blended[e.raw[:, 0] < cfg.min_inliers] = -np.inf
+            blended[~eligible] = -np.inf
             row = int(np.argmax(blended))
             key = "metafeatures" if cfg.metafeatures else "plain"
             threshold = (self.library.blending.thresholds[key] if cfg.blend_threshold is None
                          else cfg.blend_threshold)
             return (row, float(blended[row])) if blended[row] > threshold else None
+        if e.raw[:, 0].max() < cfg.min_inliers:
+            return None
         return self._rules(e)
 
     def _rules(self, e: ClusterEvidence) -> tuple[int, float] | None:
@@ -226,12 +297,12 @@ class Recognizer:
         min_points = self._min_points(scene.camera)
         masks = cluster_pixels(scene.xyz, candidates, self.config, min_points)
         times.add("Segmentation", start)
-        accepted = self._detect_clusters(scene, masks, times)
+        accepted = self._detect_clusters(scene, masks, times, table.plane)
         if self.config.undersegmentation and accepted:
             start = time.perf_counter()
             rest = self._unexplained(scene, accepted, min_points)
             times.add("Segmentation", start)
-            accepted += self._detect_clusters(scene, rest, times)
+            accepted += self._detect_clusters(scene, rest, times, table.plane)
         if self.config.scene_consistency:
             start = time.perf_counter()
             accepted = self._consistent(scene, accepted)
@@ -244,10 +315,11 @@ class Recognizer:
                            / REFERENCE_PIXELS))
 
     def _detect_clusters(self, scene: SceneArrays, masks: list[np.ndarray],
-                         times: StepTimes) -> list[_Hypothesis]:
+                         times: StepTimes, table: Plane | None) -> list[_Hypothesis]:
         found = []
         for mask in masks:
-            scores = self.score_cluster(scene.rgb, scene.xyz, mask, scene.camera, times=times)
+            scores = self.score_cluster(scene.rgb, scene.xyz, mask, scene.camera, times=times,
+                                        table=table)
             start = time.perf_counter()
             decision = self.decide(scores)
             times.add("Declaration (rules or blending)", start)

@@ -147,7 +147,8 @@ def train_object(label: str, views: Sequence[ViewLike], *,
         raise RecognitionInputError(f"object {label!r}: no training views")
     clock = _Clock(timings)
     rng = np.random.default_rng(0)
-    cloud = largest_cluster(remove_table(merge_views(views, config), config, rng), config)
+    above, support = remove_table(merge_views(views, config), config, rng)
+    cloud = largest_cluster(above, config)
     clock.lap("Extracting + merging clouds")
     vertices, triangles = poisson_mesh(cloud, config)
     projector = MeshProjector(vertices, triangles)
@@ -172,7 +173,9 @@ def train_object(label: str, views: Sequence[ViewLike], *,
     extent = cloud.points.max(axis=0) - cloud.points.min(axis=0)
     obj = ObjectModel(label, vertices, triangles, cloud.points.astype(np.float32), models,
                       voxel_count(cloud.points, config.voxel_m), float(np.linalg.norm(extent)),
-                      {"views": len(views), "pixel_stride": config.pixel_stride})
+                      {"views": len(views), "pixel_stride": config.pixel_stride,
+                       **({} if support is None else {"support_plane": [
+                           *map(float, support.normal), float(support.offset)]})})
     clock.lap("Model + k-d tree construction")
     return obj
 
