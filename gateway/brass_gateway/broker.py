@@ -74,6 +74,9 @@ class Broker:
         # where workers sharing the payload folder answer this gateway's calls directly
         self.reply_socket = reply_socket
         self._reply_server: asyncio.AbstractServer | None = None
+        # the calls a reply on the socket may answer: only those whose request named it
+        # (random ids of the gateway's own; a client's chosen id could be guessed)
+        self._direct_ids: set[str] = set()
         self._sender: RespConnection | None = None
         self.reply_stream = _keys.replies(gateway_id)
         self.waiting: dict[str, asyncio.Future[Reply]] = {}
@@ -96,7 +99,7 @@ class Broker:
         try:
             path.unlink(missing_ok=True)
             self._reply_server = await asyncio.get_running_loop().create_unix_server(
-                lambda: _DirectReplies(self._deliver), str(path))
+                lambda: _DirectReplies(self._deliver_direct), str(path))
             os.chmod(path, 0o660)  # the workers' group (worker_user): they connect by name
         except OSError as exc:  # too long a path, a read-only folder: the stream serves
             log.warning("no direct replies on %s (%s); replies come through the stream",
@@ -182,12 +185,14 @@ class Broker:
             # a request the client may send again is answered after its done marker: the
             # stream's reply comes from the finish script itself
             fields[_keys.F_REPLY_SOCKET] = self.reply_socket.name
+            self._direct_ids.add(request_id)
         try:
             await self.enqueue(service, fields)
             return await future
         finally:
             timer.cancel()
             self.waiting.pop(request_id, None)
+            self._direct_ids.discard(request_id)
             self.in_flight[service] -= 1
 
     # -- receiving
@@ -218,6 +223,14 @@ class Broker:
             # Let the woken calls write their responses before the next read wakes Redis,
             # which on a busy host could take the CPU first.
             await asyncio.sleep(0)
+
+    def _deliver_direct(self, rid: str, status: int, body: bytes | None,
+                        body_ref: str | None) -> None:
+        if rid in self._direct_ids:
+            self._deliver(rid, status, body, body_ref)
+        else:
+            log.warning("a direct reply for request %s, which was not sent for one, ignored",
+                        rid)
 
     def _deliver(self, rid: str, status: int, body: bytes | None, body_ref: str | None) -> None:
         future = self.waiting.get(rid)

@@ -38,3 +38,21 @@ def test_frames_are_delivered_and_a_malformed_one_closes_the_connection():
         assert delivered == [("r1", 200, b"body", None), ("r2", 503, None, "file1")]
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_a_direct_reply_answers_only_a_call_whose_request_named_the_socket():
+    from brass_gateway.broker import Broker, Reply
+
+    async def scenario() -> tuple[bool, Reply]:
+        broker = Broker(None, "gw-t", "redis://unused", Path("/tmp/unused.sock"))
+        loop = asyncio.get_running_loop()
+        chosen, direct = loop.create_future(), loop.create_future()
+        broker.waiting.update({"client-chosen-1": chosen, "a1b2c3": direct})
+        broker._direct_ids.add("a1b2c3")
+        broker._deliver_direct("client-chosen-1", 200, b"forged", None)
+        broker._deliver_direct("a1b2c3", 200, b"real", None)
+        return chosen.done(), direct.result()
+
+    forged_taken, reply = asyncio.run(scenario())
+    assert not forged_taken
+    assert reply == Reply(200, b"real", None)
