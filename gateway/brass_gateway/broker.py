@@ -8,13 +8,14 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import stat
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from brass import _keys
-from brass._direct import FrameReader
+from brass._direct import FrameReader, socket_name
 from brass._exceptions import DeadlineExceeded, ServiceUnavailable
 from brass_registry.autoscaler import WAKE_CHANNEL, scales_from_zero
 
@@ -60,7 +61,7 @@ class _DirectReplies(asyncio.Protocol):
         try:
             for reply in self.reader.feed(data):
                 self.deliver(*reply)
-        except ValueError as exc:
+        except Exception as exc:  # a peer that sends garbage loses its connection, no more
             log.warning("closing a direct reply connection: %s", exc)
             assert self.transport is not None
             self.transport.close()
@@ -73,6 +74,7 @@ class Broker:
         self.redis_url = redis_url
         # where workers sharing the payload folder answer this gateway's calls directly
         self.reply_socket = reply_socket
+        self._reply_socket_name = socket_name(gateway_id) if reply_socket else ""  # relative
         self._reply_server: asyncio.AbstractServer | None = None
         # the calls a reply on the socket may answer: only those whose request named it
         # (random ids of the gateway's own; a client's chosen id could be guessed)
@@ -96,14 +98,23 @@ class Broker:
             await self._listen(self.reply_socket)
 
     async def _listen(self, path: Path) -> None:
+        server = None
         try:
+            # The workers' group (worker_user) may enter the folder and connect, but not
+            # write there: in the payload folder itself a worker could put its own socket
+            # in the gateway's place.
+            path.parent.mkdir(exist_ok=True)
+            os.chmod(path.parent, stat.S_ISGID | stat.S_IRWXU | stat.S_IXGRP)
             path.unlink(missing_ok=True)
-            self._reply_server = await asyncio.get_running_loop().create_unix_server(
+            server = await asyncio.get_running_loop().create_unix_server(
                 lambda: _DirectReplies(self._deliver_direct), str(path))
-            os.chmod(path, 0o660)  # the workers' group (worker_user): they connect by name
+            os.chmod(path, 0o660)
+            self._reply_server = server
         except OSError as exc:  # too long a path, a read-only folder: the stream serves
             log.warning("no direct replies on %s (%s); replies come through the stream",
                         path, exc)
+            if server is not None:
+                server.close()
             self.reply_socket = None
 
     async def stop(self) -> None:
@@ -184,7 +195,7 @@ class Broker:
         if self.reply_socket is not None and _keys.F_MAY_REPEAT not in fields:
             # a request the client may send again is answered after its done marker: the
             # stream's reply comes from the finish script itself
-            fields[_keys.F_REPLY_SOCKET] = self.reply_socket.name
+            fields[_keys.F_REPLY_SOCKET] = self._reply_socket_name
             self._direct_ids.add(request_id)
         try:
             await self.enqueue(service, fields)
@@ -228,7 +239,7 @@ class Broker:
                         body_ref: str | None) -> None:
         if rid in self._direct_ids:
             self._deliver(rid, status, body, body_ref)
-        else:
+        elif rid in self.waiting:  # (a late one, after its call gave up, is dropped quietly)
             log.warning("a direct reply for request %s, which was not sent for one, ignored",
                         rid)
 

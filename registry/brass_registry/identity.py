@@ -58,6 +58,7 @@ ANONYMOUS = Identity("anonymous", frozenset({Action.CALL.value, Action.DATASET_R
 IDENTITY_CACHE_S = 5.0
 IDENTITY_CACHE_SIZE = 10_000
 TOKEN_ID_LENGTH = 12
+MAX_CACHED_TOKEN = 64  # "brs_" and 43 characters; longer ones are cached by their digest
 
 
 CALL_CREDENTIAL_PREFIX = "brc1."
@@ -164,8 +165,10 @@ class TokenStore:
     async def identify(self, token: str | None) -> Identity | None:
         if not token:
             return None
-        # Remembered by the token itself: hashing it on every call cost more than the rest.
-        cached = self._cache.get(token)
+        # Remembered by the token itself (hashing it on every call cost more than the rest),
+        # unless it is longer than a real one: a flood of long junk is not kept whole.
+        key = token if len(token) <= MAX_CACHED_TOKEN else token_digest(token)
+        cached = self._cache.get(key)
         now = time.monotonic()
         if cached is not None and cached[0] > now:
             return cached[1]
@@ -177,7 +180,7 @@ class TokenStore:
         if len(self._cache) >= IDENTITY_CACHE_SIZE:
             self._cache.clear()
         # Unknown tokens are cached too, so a flood of bad tokens cannot hammer Redis.
-        self._cache[token] = (now + IDENTITY_CACHE_S, identity)
+        self._cache[key] = (now + IDENTITY_CACHE_S, identity)
         return identity
 
 

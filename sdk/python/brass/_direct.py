@@ -1,8 +1,10 @@
 """Replies straight from a worker to the gateway waiting for them (DESIGN.md, "One call, end
 to end").
 
-A gateway whose payload folder its workers share listens on a unix socket in that folder and
-names it in each request it may take a direct reply for. The worker writes the reply there
+A gateway whose payload folder its workers share listens on a unix socket in a folder of its
+own inside it (``.replies``: the workers' group may enter it, not write it, so no worker can
+replace the socket with its own) and names it in each request it may take a direct reply
+for. The worker writes the reply there
 before its finish script goes to Redis, and tells the script to leave the reply stream out:
 the call skips a hop through Redis both ways (the script's run and the gateway's read). The
 stream stays the way for everything else: requests a client may send again (their replies
@@ -26,15 +28,19 @@ from typing import Any
 
 import msgpack
 
+from ._payloads import INLINE_LIMIT
+
 log = logging.getLogger("brass.direct")
-MAX_FRAME = 16 * 1024 * 1024  # bodies above the inline limit travel as payload files
-RETRY_AFTER_S = 5.0           # a socket that failed is not tried again for this long
+MAX_FRAME = INLINE_LIMIT + 4096  # larger bodies travel as payload files
+RETRY_AFTER_S = 5.0              # a socket that failed is not tried again for this long
 SEND_TIMEOUT_S = 1.0
-_SOCKET_NAME = re.compile(r"^\.replies-[A-Za-z0-9-]{1,64}\.sock$")
+FOLDER = ".replies"              # in the payload folder; the gateways' own
+_SOCKET_NAME = re.compile(r"^\.replies/[A-Za-z0-9-]{1,64}\.sock$")
 
 
 def socket_name(gateway_id: str) -> str:
-    name = f".replies-{gateway_id}.sock"
+    """The socket's path relative to the payload folder."""
+    name = f"{FOLDER}/{gateway_id}.sock"
     if not _SOCKET_NAME.match(name):
         raise ValueError(f"gateway id {gateway_id!r}: expected letters, digits and '-'")
     return name
@@ -64,10 +70,13 @@ class FrameReader:
             del self.buffer[:4 + size]
             try:
                 rid, status, body, ref = msgpack.unpackb(packed, raw=False)
-                reply = (str(rid), int(status), bytes(body) or None, str(ref) or None)
-            except (ValueError, TypeError, msgpack.UnpackException) as exc:
+            except (ValueError, TypeError, OverflowError, msgpack.UnpackException) as exc:
                 raise ValueError(f"malformed direct reply frame ({exc})") from None
-            yield reply
+            if not (isinstance(rid, str) and type(status) is int and isinstance(body, bytes)
+                    and isinstance(ref, str)):
+                raise ValueError("malformed direct reply frame: expected [str, int, bytes, "
+                                 "str]")
+            yield rid, status, body or None, ref or None
 
 
 class DirectReplies:

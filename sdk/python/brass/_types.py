@@ -174,9 +174,9 @@ _PLAIN_LEAVES = frozenset({str, int, bool, type(None)})
 
 
 def _check_json(value: Any, where: str, depth: int) -> None:
-    """Every call validates its Json inputs and outputs, so the common cases (plain leaves,
-    finite floats, dicts and lists of them) are decided by exact type without a call per
-    leaf."""
+    """Every call validates its Json inputs and outputs, so plain leaves (strings, ints,
+    booleans, None) inside dicts and lists are decided by exact type without a call each;
+    floats and containers take one."""
     if depth > 64:
         raise ValidationError(f"{where}: Json nested deeper than 64 levels")
     kind = type(value)

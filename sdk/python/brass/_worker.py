@@ -513,6 +513,7 @@ class Worker:
                 for finish in finishes:
                     finish.sent_directly = True
                     finish.keys[2] = self.stream  # the script's "no reply stream"
+                    finish.args[5] = b""  # nor a body for it to carry
 
     def _after_flush(self, ready: list[_Finish], results: list[Any]) -> None:
         for finish, result in zip(ready, results):

@@ -18,6 +18,7 @@ from brass._direct import DirectReplies, FrameReader, frame, socket_name
 @pytest.fixture
 def folder() -> Iterator[Path]:
     path = Path(tempfile.mkdtemp(prefix="brd-", dir="/tmp"))  # unix socket paths are short
+    (path / _direct.FOLDER).mkdir()
     try:
         yield path
     finally:
@@ -55,6 +56,8 @@ def test_frames_decode_whole_however_the_bytes_are_split():
     (_direct.MAX_FRAME + 1).to_bytes(4, "big"),            # a length past the limit
     (3).to_bytes(4, "big") + b"\xc1\xc1\xc1",              # not msgpack
     frame("r", 200, b"", "")[:4] + b"\x93\xa1r\xcc\xc8\xc0",  # three fields, not four
+    (8).to_bytes(4, "big") + b"\x94\xa1r\xcc\xc8\xce\x80\x00\x00\x00\xa0",  # an int body
+    (14).to_bytes(4, "big") + b"\x94\xa1r\xcf" + b"\xff" * 8 + b"\xc4\x00\xa0",  # status 2**64-1
 ])
 def test_a_malformed_frame_is_an_error_not_a_reply(data):
     reader = FrameReader()
@@ -63,7 +66,7 @@ def test_a_malformed_frame_is_an_error_not_a_reply(data):
 
 
 def test_socket_names_are_file_names_in_the_payload_folder():
-    assert socket_name("gw-123-abc") == ".replies-gw-123-abc.sock"
+    assert socket_name("gw-123-abc") == ".replies/gw-123-abc.sock"
     with pytest.raises(ValueError, match="gateway id"):
         socket_name("../../etc/x")
 
@@ -90,6 +93,7 @@ def test_without_a_usable_socket_the_reply_goes_through_the_stream(folder, monke
     name = socket_name("gw-2-b")
     assert not replies.send(name, [frame("r", 200, b"", "")])   # nobody listens
     assert not replies.send("../escape.sock", [frame("r", 200, b"", "")])
+    assert not replies.send(".replies/../../x.sock", [frame("r", 200, b"", "")])
     assert not DirectReplies(None).send(name, [frame("r", 200, b"", "")])  # no shared folder
 
     server = _listen(folder / name)  # listening now, but the failure is remembered a while
@@ -121,6 +125,6 @@ def test_the_payload_sweeper_leaves_a_gateways_reply_socket(folder):
         for name in (old, socket_name("gw-3-c")):
             os.utime(folder / name, (0, 0), follow_symlinks=False)
         assert store.sweep(older_than_s=60) == 1
-        assert sorted(os.listdir(folder)) == [socket_name("gw-3-c")]
+        assert sorted(os.listdir(folder / _direct.FOLDER)) == ["gw-3-c.sock"]
     finally:
         server.close()

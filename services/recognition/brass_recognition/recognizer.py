@@ -237,7 +237,7 @@ class Recognizer:
             # a pose with too few RANSAC inliers may still be declared when most of the
             # cluster's colours agree with it (an untextured object on a resting pose)
             eligible = (e.raw[:, 0] >= cfg.min_inliers) | (
-                e.raw[:, 2] > cfg.ratio_color * max(e.query_counts[1], 10.0))
+                self._colour_passes(e) & (e.query_counts[1] >= 10))
             if not eligible.any():
                 return None
             blended = blended_scores(self.library.blending, e, cfg.metafeatures)

@@ -103,17 +103,14 @@ def resting_poses(resting: RestingModel, table: Plane, points: np.ndarray) -> li
     found = []
     for step in range(YAW_STEPS):
         angle, shift = 2 * np.pi * step / YAW_STEPS, start  # the object's axis at start
-        inliers = 0
-        for _ in range(ICP_ITERATIONS):
-            turn = _turn(angle)
-            local = np.column_stack([(cluster[:, :2] - shift) @ turn, cluster[:, 2]])
+        for iteration in range(ICP_ITERATIONS + 1):
+            local = np.column_stack([(cluster[:, :2] - shift) @ _turn(angle), cluster[:, 2]])
             dist, index = resting.tree.query(local, k=1, distance_upper_bound=MATCH_DISTANCE_M)
             matched = np.isfinite(dist)
-            inliers = int((dist < INLIER_DISTANCE_M).sum())
-            if matched.sum() < 5:
-                break
+            if iteration == ICP_ITERATIONS or matched.sum() < 5:
+                break  # the last query counts the inliers of the pose it ended on
             angle, shift = _fit_2d(resting.points[index[matched], :2], cluster[matched, :2])
-        found.append((inliers, angle, shift))
+        found.append((int((dist < INLIER_DISTANCE_M).sum()), angle, shift))
     found.sort(key=lambda item: -item[0])
     poses = []
     camera_from_table = np.linalg.inv(table_from_camera)
