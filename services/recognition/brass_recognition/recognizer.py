@@ -19,7 +19,7 @@ from .geometry import Plane, invert, transform
 from .model import ModelLibrary
 from .pose import ransac_pose
 from .queries import ClusterQueries, cluster_queries
-from .resting import RestingModel, resting_poses
+from .resting import ClusterOnTable, RestingModel, poses_on
 from .segmentation import cluster_pixels, find_table, object_pixels
 from .timing import StepTimes
 from .verification import verify
@@ -124,8 +124,10 @@ class Recognizer:
         correspondences = self._correspondences(q, exclude)
         resting = table is not None and cfg.resting_poses and cfg.verification
         if resting:
+            start = times.add("RANSAC pose estimation", start)
             correspondences += self._colour_candidates(q, exclude | {o for o, _ in
                                                                      correspondences})
+            start = times.add("Colour candidates", start)
         rng = np.random.default_rng(cfg.seed)
         objects, raw, poses = [], [], []
         for obj, (query_pts, model_pts) in correspondences:
@@ -136,13 +138,12 @@ class Recognizer:
             raw.append([hypothesis.inliers, 0, 0, 0])
         start = times.add("RANSAC pose estimation", start)
         alternatives: list[list[np.ndarray]] = [[] for _ in objects]
-        if resting:
-            assert table is not None
+        on_table = ClusterOnTable.of(table, q.color.points) if resting and table else None
+        if on_table is not None:
             for row, obj in enumerate(objects):
                 model = self.resting[obj]
                 if model is not None:
-                    alternatives[row] = [p for p, _ in resting_poses(model, table,
-                                                                     q.color.points)]
+                    alternatives[row] = [p for p, _ in poses_on(model, on_table)]
             start = times.add("Resting poses", start)
         if cfg.verification:
             for row, obj in enumerate(objects):

@@ -84,22 +84,44 @@ def _fit_2d(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:
     return angle, b - _turn(angle) @ a
 
 
+@dataclass(frozen=True)
+class ClusterOnTable:
+    """A cluster's points in a frame on the table (z up from it), once per cluster: every
+    candidate object's search starts from them."""
+
+    points: np.ndarray          # (n, 3), subsampled to MAX_POINTS
+    camera_from_table: np.ndarray
+    centre: np.ndarray          # (2,) the points' horizontal centroid
+    away: np.ndarray            # (2,) unit, horizontally from the camera to the centre
+
+    @classmethod
+    def of(cls, table: Plane, points: np.ndarray) -> ClusterOnTable | None:
+        if len(points) < 10:
+            return None
+        points = points[:: max(1, len(points) // MAX_POINTS)]
+        middle = points.mean(axis=0)
+        table_from_camera = _frame(table.normal,
+                                   middle - table.distance(middle[None])[0] * table.normal)
+        cluster = transform(table_from_camera, points)
+        centre = cluster[:, :2].mean(axis=0)
+        away = centre - transform(table_from_camera, np.zeros((1, 3)))[0, :2]
+        away /= max(float(np.linalg.norm(away)), 1e-9)
+        return cls(cluster, np.linalg.inv(table_from_camera), centre, away)
+
+
 def resting_poses(resting: RestingModel, table: Plane, points: np.ndarray) -> list[
         tuple[np.ndarray, int]]:
     """Up to ``KEEP`` poses (4×4 ``camera_from_object``) that rest the object on ``table``
     (camera frame, normal up) and explain the cluster's camera-frame ``points``, each with
     the count of points within ``INLIER_DISTANCE_M`` of the model."""
-    if len(points) < 10:
-        return []
-    points = points[:: max(1, len(points) // MAX_POINTS)]
-    centre = points.mean(axis=0)
-    origin = centre - table.distance(centre[None])[0] * table.normal
-    table_from_camera = _frame(table.normal, origin)
-    cluster = transform(table_from_camera, points)
-    camera = transform(table_from_camera, np.zeros((1, 3)))[0]
-    away = cluster[:, :2].mean(axis=0) - camera[:2]
-    away /= max(float(np.linalg.norm(away)), 1e-9)
-    start = cluster[:, :2].mean(axis=0) + 0.5 * resting.radius * away  # behind the surface
+    cluster = ClusterOnTable.of(table, points)
+    return [] if cluster is None else poses_on(resting, cluster)
+
+
+def poses_on(resting: RestingModel, on_table: ClusterOnTable) -> list[tuple[np.ndarray, int]]:
+    """``resting_poses`` for a cluster already put in the table's frame."""
+    cluster = on_table.points
+    start = on_table.centre + 0.5 * resting.radius * on_table.away  # behind the surface
     found = []
     for step in range(YAW_STEPS):
         angle, shift = 2 * np.pi * step / YAW_STEPS, start  # the object's axis at start
@@ -113,10 +135,9 @@ def resting_poses(resting: RestingModel, table: Plane, points: np.ndarray) -> li
         found.append((int((dist < INLIER_DISTANCE_M).sum()), angle, shift))
     found.sort(key=lambda item: -item[0])
     poses = []
-    camera_from_table = np.linalg.inv(table_from_camera)
     for inliers, angle, shift in found[:KEEP]:
         placed = np.eye(4)
         placed[:2, :2] = _turn(angle)
         placed[:2, 3] = shift
-        poses.append((camera_from_table @ placed @ resting.rest_from_object, inliers))
+        poses.append((on_table.camera_from_table @ placed @ resting.rest_from_object, inliers))
     return poses
