@@ -74,7 +74,18 @@ def platform_containers(engine: Any, platform: Platform, service: str | None = N
     labels = [f"brass.platform={platform_id}"]
     if service:
         labels.append(f"brass.service={service}")
-    return list(engine.containers.list(all=True, filters={"label": labels}))
+    from docker.errors import NotFound
+
+    # Listed sparse and inspected one by one: a list that inspects them itself fails with
+    # NotFound when the autoscaler removes one between the two steps.
+    found = []
+    for container in engine.containers.list(all=True, sparse=True, filters={"label": labels}):
+        try:
+            container.reload()
+        except NotFound:
+            continue  # removed since it was listed: no longer the platform's
+        found.append(container)
+    return found
 
 
 @pytest.fixture(scope="module")
