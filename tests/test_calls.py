@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import socket
+from urllib.parse import urlsplit
 
 import msgpack
 import numpy as np
@@ -14,6 +16,7 @@ from brass_test_services import Echo, Failing
 import brass
 from brass._codec import Encoding, decode_binary, encode_binary
 from brass._payloads import default_payload_dir
+from conftest import wait_for
 
 
 @pytest.fixture(scope="module")
@@ -126,6 +129,50 @@ def test_large_calls_reuse_the_files_of_earlier_ones_and_return_only_their_own(e
     assert len(files()) == steady  # the same files again: none added
     verbose = echo.connect("brass://test/echo", encoding="verbose")
     assert verbose.echo_cloud(clouds[1], "verbose")[0] == clouds[1]  # re-encoded both ways
+
+
+def _answered(platform, method):
+    """How many calls of ``test/echo`` ``method`` the gateway has answered with 200."""
+    with platform.http() as http:
+        text = http.get("/metrics").text
+    return sum(float(line.rsplit(" ", 1)[1]) for line in text.splitlines()
+               if line.startswith("brass_calls_total{") and 'service="test/echo"' in line
+               and f'method="{method}"' in line and 'status="200"' in line)
+
+
+def test_a_reply_a_slow_client_has_not_read_is_not_written_over_by_the_next_call(echo):
+    """A large reply goes out from its payload file's mapping: what the socket takes at
+    once, then the rest, which the server holds until it is written. A client that reads
+    nothing yet leaves most of an 18 MB reply there; the file must not go back to the pool
+    meanwhile, where the next call's worker would write its reply over it."""
+    slow, fast = organized_cloud(960, 1280, seed=5), organized_cloud(960, 1280, seed=6)
+    service = echo.connect("brass://test/echo")
+    assert service.echo_cloud(fast, "warm")[0] == fast  # the pool now holds files this size
+    body = encode_binary({"inputs": {"point_cloud": brass.PointCloud.to_wire(slow),
+                                     "note": "slow"}})
+    url = urlsplit(echo.url)
+    before = _answered(echo, "echo_cloud")
+    with socket.create_connection((url.hostname, url.port)) as conn:
+        conn.settimeout(60)
+        conn.sendall((f"POST /v1/services/test/echo/1.0.0/echo_cloud HTTP/1.1\r\n"
+                      f"host: {url.netloc}\r\nauthorization: Bearer {echo.token}\r\n"
+                      f"content-type: {Encoding.BINARY.value}\r\n"
+                      f"accept: {Encoding.BINARY.value}\r\n"
+                      f"content-length: {len(body)}\r\n\r\n").encode() + body)
+        # Answered (and the response handed to the server) before anything is read:
+        wait_for(lambda: _answered(echo, "echo_cloud") > before, 60,
+                 "the gateway to answer the slow client's call")
+        assert service.echo_cloud(fast, "fast")[0] == fast
+        reader = conn.makefile("rb")
+        assert reader.readline().startswith(b"HTTP/1.1 200")
+        length = None
+        while (line := reader.readline()) != b"\r\n":
+            if line.lower().startswith(b"content-length:"):
+                length = int(line.split(b":")[1])
+        assert length is not None
+        reply = decode_binary(reader.read(length))
+    assert brass.PointCloud.from_wire(reply["outputs"]["point_cloud"], "reply") == slow
+    assert reply["outputs"]["note"] == "slow"
 
 
 def test_curl_style_json_with_nested_lists(echo):

@@ -33,7 +33,7 @@ from brass_registry.dataset_access import DatasetAccess, NamespaceOwners
 from brass_registry.identity import Action, Identity, authorize
 
 from .broker import Reply
-from .http_protocol import BODY_SINK, BodySink
+from .http_protocol import BODY_SINK, MAPPED_BODY, BodySink
 from .pipelines import PipelineRun
 from .ros_bodies import RosCall
 from .state import GatewayState, type_of
@@ -415,51 +415,63 @@ def _timeout(state: GatewayState, request: Request, tree: dict[str, Any],
 def _reply_response(state: GatewayState, reply: Reply, answer: Encoding,
                     headers: dict[str, str], service: str = "") -> Response:
     """The HTTP response for ``reply``. A reply in a payload file is sent from the file's
-    mapping; with ``service`` (the body goes out as it came) the file is kept for that
-    service's next reply once the response is written."""
+    mapping. With ``service``, a binary reply goes out as it came (``_FileReply``), and its
+    file is kept for that service's next reply."""
     body: Any = reply.body
     if reply.body_ref:
         mapped = state.payloads.get(reply.body_ref)
-        if (service and state.pool is not None and answer is Encoding.BINARY
-                and reply.status < 400 and not isinstance(mapped, bytes)):
-            return _KeptReply(memoryview(mapped), state, service, reply.body_ref,
-                              status_code=reply.status, media_type=answer.value,
-                              headers=headers)
+        if reply.status >= 400:
+            headers.update(_error_headers(decode_binary(memoryview(mapped))))
+        if service and answer is Encoding.BINARY and not isinstance(mapped, bytes):
+            keep = state.pool is not None and reply.status < 400
+            return _FileReply(mapped, state, service if keep else "",
+                              reply.body_ref, status_code=reply.status,
+                              media_type=answer.value, headers=headers)
         # Unlinked now: its pages live on until the response has been written.
         body = memoryview(mapped) if not isinstance(mapped, bytes) else mapped
         state.payloads.delete(reply.body_ref)
-    if answer is Encoding.VERBOSE:
-        tree = decode_binary(body)
-        if reply.status >= 400:
-            headers.update(_error_headers(tree))
-        body = encode(tree, Encoding.VERBOSE)
     elif reply.status >= 400:
         headers.update(_error_headers(decode_binary(body)))
+    if answer is Encoding.VERBOSE:
+        body = encode(decode_binary(body), Encoding.VERBOSE)
     return Response(body, status_code=reply.status, media_type=answer.value, headers=headers)
 
 
-class _KeptReply(Response):
-    """A reply sent from the mapping of its payload file; written, the file goes to the
-    pool. If the server still holds the buffer, the file is deleted instead (its pages are
-    freed with the buffer)."""
+class _FileReply(Response):
+    """A reply sent from the mapping of its payload file, as a ``MappedBody`` where the
+    server takes one (``http_protocol.MAPPED_BODY``). Written, the file goes to the pool for
+    ``service``'s next reply, or is deleted without ``service``. It is deleted too while
+    the server still holds part of the mapping, unsent (a slow client; the mapping cannot be
+    closed then): the pool's next writer would write over pages still to be sent."""
 
-    def __init__(self, view: memoryview, state: GatewayState, service: str, ref: str,
+    def __init__(self, mapped: Any, state: GatewayState, service: str, ref: str,
                  **kwargs: Any) -> None:
-        super().__init__(view, **kwargs)
-        self._state, self._service, self._ref = state, service, ref
+        super().__init__(memoryview(mapped), **kwargs)
+        self._mapped, self._state, self._service, self._ref = mapped, state, service, ref
 
     async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        view: memoryview = self.body  # type: ignore[assignment]
+        mapped_body = scope.get("extensions", {}).get(MAPPED_BODY)
+        if mapped_body is not None:
+            self.body = mapped_body(view)
         try:
             await super().__call__(scope, receive, send)
         finally:
-            view, self.body = self.body, b""
+            rest = getattr(self.body, "rest", None)
+            self.body = b""
+            if rest is not None:
+                rest.release()
+            view.release()
             try:
-                view.release()  # type: ignore[union-attr]
-            except BufferError:
+                self._mapped.close()
+            except BufferError:  # the server holds a view of it still
                 self._state.payloads.delete(self._ref)
             else:
-                assert self._state.pool is not None
-                self._state.pool.give(self._service, "reply", self._ref)
+                if self._service:
+                    assert self._state.pool is not None
+                    self._state.pool.give(self._service, "reply", self._ref)
+                else:
+                    self._state.payloads.delete(self._ref)
 
 
 def _error_headers(tree: Any) -> dict[str, str]:

@@ -12,17 +12,44 @@ Requests without a sink, and servers without this protocol, work as before.
 
 It also sends a response's head together with the first piece of its body: uvicorn writes
 each with a syscall of its own, so a small response left as two TCP segments.
+
+And it writes a body mapped from a payload file so that the file is done with when the
+application's send returns: an application that finds the ASGI extension ``MAPPED_BODY`` in
+the scope may send a ``MappedBody``. What the socket takes at once is written from the
+mapping; a rest of up to ``COPIED_REST`` bytes is copied for the transport. Handed to the
+transport itself, the rest of the mapping would stay in use until a slow client has read
+it, and a payload file kept for reuse (``payload_pool``) must not be written over while it
+is. (``sendfile`` from the file was tried as well: it halves the gateway's write of a 4.6 MB
+reply, 1.7 → 0.8 ms, but the client then took 1–4 ms longer to receive it on loopback.)
 """
 
 from __future__ import annotations
 
 import asyncio
+import os
 from collections.abc import Callable
 from typing import Any
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 BODY_SINK = "brass.body_sink"
+MAPPED_BODY = "brass.mapped_body"
+COPIED_REST = 1 << 20  # of a mapped body that the socket did not take at once
+
+
+class MappedBody:
+    """A response body that is a payload file's mapping (``view``). ``rest`` is the view
+    of what went to the transport uncopied, if anything: the mapping is in use until the
+    transport has written it (closing the mapping raises ``BufferError`` until then)."""
+
+    __slots__ = ("rest", "view")
+
+    def __init__(self, view: memoryview) -> None:
+        self.view = view
+        self.rest: memoryview | None = None
+
+    def __len__(self) -> int:
+        return len(self.view)
 
 
 class BodySink:
@@ -54,7 +81,11 @@ class HeadWithBody:
         self._first = True
 
     def write(self, data: Any) -> None:
-        if self._first:
+        if isinstance(data, MappedBody):
+            self._first = False
+            self._flush()
+            self._send_mapped(data)
+        elif self._first:
             self._first = False
             self._head = data
             self._loop.call_soon(self._flush)
@@ -63,6 +94,30 @@ class HeadWithBody:
             self._transport.writelines([head, data])
         else:
             self._transport.write(data)
+
+    def _send_mapped(self, body: MappedBody) -> None:
+        """What the socket takes now, written from the mapping when nothing is queued
+        before it; the rest through the transport, copied if small."""
+        sent, size, view = 0, len(body), body.view
+        sock = self._transport.get_extra_info("socket")
+        if sock is not None and self._transport.get_write_buffer_size() == 0:
+            try:
+                while sent < size:
+                    n = os.write(sock.fileno(), view[sent:])
+                    if n == 0:
+                        break
+                    sent += n
+            except OSError:  # the socket is full (or gone: the transport's write says so)
+                pass
+        if sent < size:
+            rest = view[sent:]
+            if size - sent <= COPIED_REST:  # copied, the file is done with at once
+                data = bytes(rest)
+                rest.release()
+                self._transport.write(data)
+            else:
+                body.rest = rest
+                self._transport.write(rest)
 
     def _flush(self) -> None:
         if self._head is not None:
@@ -85,6 +140,7 @@ class GatewayHttpProtocol(HttpToolsProtocol):
             cycle.transport = HeadWithBody(self.transport, self.loop)  # type: ignore[assignment]
             extensions: dict[str, Any] = self.scope.setdefault("extensions", {})  # type: ignore[assignment]
             extensions[BODY_SINK] = lambda sink: self._attach(cycle, sink)
+            extensions[MAPPED_BODY] = MappedBody
 
     def _attach(self, cycle: Any, sink: BodySink) -> None:
         """Send the rest of ``cycle``'s body to ``sink``, starting with what is buffered."""

@@ -1,7 +1,8 @@
 """The gateway's HTTP protocol (``brass_gateway.http_protocol``) under a real uvicorn server:
 a body sink gets the whole body in order, also what was buffered before it was attached;
 requests without one read their body as before; the connection stays usable for the next
-request (pipelined too) and after a sink that failed."""
+request (pipelined too) and after a sink that failed; a body mapped from a file arrives whole,
+also when the socket takes only part of it at once."""
 
 from __future__ import annotations
 
@@ -17,11 +18,49 @@ from typing import Any
 import pytest
 import uvicorn
 
-from brass_gateway.http_protocol import BODY_SINK, BodySink, GatewayHttpProtocol, HeadWithBody
+from brass_gateway.http_protocol import (
+    BODY_SINK,
+    MAPPED_BODY,
+    BodySink,
+    GatewayHttpProtocol,
+    HeadWithBody,
+)
+
+SENT: dict[str, Any] = {}  # what the last /file request saw once its body was sent
+
+
+async def _send_file(scope: dict[str, Any], send: Any) -> None:
+    """Sends the file named by the query string as a ``MappedBody``."""
+    import mmap
+
+    path = scope["query_string"].decode()
+    fd = os.open(path, os.O_RDONLY)
+    mapped = mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
+    view = memoryview(mapped)
+    os.close(fd)
+    body = scope["extensions"][MAPPED_BODY](view)
+    await send({"type": "http.response.start", "status": 200,
+                "headers": [(b"content-type", b"application/octet-stream"),
+                            (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})
+    SENT["rest"] = None if body.rest is None else len(body.rest)
+    if body.rest is not None:
+        body.rest.release()
+    view.release()
+    try:
+        mapped.close()
+    except BufferError:
+        SENT["held"] = True  # the transport still holds the part it did not send yet
+    else:
+        SENT["held"] = False
+    SENT["done"].set()
 
 
 async def _app(scope: dict[str, Any], receive: Any, send: Any) -> None:
-    """Answers with what reached the sink and what reached ``receive()``."""
+    """Answers with what reached the sink and what reached ``receive()``, or ``/file``."""
+    if scope["path"] == "/file":
+        await _send_file(scope, send)
+        return
     pieces: list[bytes] = []
     sink: BodySink | None = None
     if scope["path"] in ("/sink", "/failing"):
@@ -202,3 +241,56 @@ def test_a_head_goes_out_with_its_body_or_alone_at_the_end_of_the_iteration():
     assert together == [("writelines", [b"head", b"body"]), ("write", [b"more"])]
     assert alone == [("write", [b"head"]), ("write", [b"body"])]
     assert closed == [("write", [b"head"]), ("close", [])]
+
+
+def _file_request(path: Any) -> bytes:
+    return f"GET /file?{path} HTTP/1.1\r\nhost: test\r\n\r\n".encode()
+
+
+def _raw_response(reader: Any) -> bytes:
+    """One response's body, read from ``reader`` (a connection's ``makefile("rb")``)."""
+    head = reader.readline()
+    assert head.startswith(b"HTTP/1.1 200"), head
+    length = None
+    while (line := reader.readline()) != b"\r\n":
+        if line.lower().startswith(b"content-length"):
+            length = int(line.split(b":")[1])
+    assert length is not None
+    body = reader.read(length)
+    assert len(body) == length, "the server closed the connection"
+    return body  # type: ignore[no-any-return]
+
+
+def test_a_file_body_the_socket_cannot_take_at_once_arrives_whole(port, tmp_path):
+    # The client reads nothing until the application's send has returned: the socket's
+    # buffers (a few MB on loopback) fill, and the rest (over COPIED_REST: not copied) goes
+    # through the transport, which holds on to that part of the mapping until it is written.
+    content = os.urandom(48 * 1024 * 1024 + 5)
+    path = tmp_path / "large"
+    path.write_bytes(content)
+    SENT.clear()
+    SENT["done"] = threading.Event()
+    with socket.create_connection(("127.0.0.1", port)) as conn:
+        conn.settimeout(60)
+        conn.sendall(_file_request(path))
+        assert SENT["done"].wait(60), "the application did not finish its send"
+        assert 0 < SENT["rest"] < len(content) and SENT["held"]
+        received = _raw_response(conn.makefile("rb"))
+        assert hashlib.sha256(received).digest() == hashlib.sha256(content).digest()
+        conn.sendall(_request("/plain", b"after"))  # the connection is still usable
+        (answer,) = _responses(conn, 1)
+    assert answer["digest"] == hashlib.sha256(b"after").hexdigest()
+
+
+def test_file_bodies_of_pipelined_requests_come_in_order(port, tmp_path):
+    contents = [os.urandom(n) for n in (300_000, 1, 2_500_000)]
+    paths = []
+    for i, content in enumerate(contents):
+        paths.append(tmp_path / f"f{i}")
+        paths[-1].write_bytes(content)
+    SENT["done"] = threading.Event()
+    with socket.create_connection(("127.0.0.1", port)) as conn:
+        conn.settimeout(60)
+        conn.sendall(b"".join(_file_request(p) for p in paths))
+        reader = conn.makefile("rb")
+        assert [_raw_response(reader) for _ in paths] == contents
