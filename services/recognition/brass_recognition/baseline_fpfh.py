@@ -9,9 +9,10 @@ Per scene (the same organized cloud the service takes):
    convex hull of the plane's points, as PCL's polygonal prism does) are split into
    clusters by DBSCAN; clusters wider than any object are dropped;
 3. each cluster is registered against each library model by FPFH features + RANSAC, then
-   refined by point-to-plane ICP; the model that explains the largest fraction of the
-   cluster's points (ICP fitness) wins, and is reported when that fraction reaches
-   ``accept_fitness``. A label is reported at most once per scene, from its best cluster.
+   refined by point-to-plane ICP (the best of ``ransac_restarts`` runs); the model that
+   explains the largest fraction of the cluster's points (ICP fitness) wins, and is
+   reported when that fraction reaches ``accept_fitness``. A label is reported at most
+   once per scene, from its best cluster.
 
 A model's cloud is the merge of its training views' object points, brought into the object
 frame by each view's pose and voxel-downsampled.
@@ -52,6 +53,7 @@ class BaselineConfig:
     max_cluster_extent: float = 0.5
     ransac_iterations: int = 50_000
     ransac_confidence: float = 0.999
+    ransac_restarts: int = 2             # RANSAC + ICP runs per cluster and model; best kept
     icp_distance: float = 0.01
     accept_fitness: float = 0.6
     seed: int = 0
@@ -208,20 +210,28 @@ class FpfhBaseline:
 
     # -- registration
     def register(self, part: np.ndarray, model: ModelCloud) -> tuple[float, float, np.ndarray]:
-        """(fitness, rmse, model_from_camera) of a cluster against one model."""
+        """(fitness, rmse, model_from_camera) of a cluster against one model: the best of
+        ``ransac_restarts`` RANSAC + ICP runs. One run alone misses now and then (RANSAC
+        stops at its confidence with a wrong registration): on a test scene of two
+        objects, one of five seeds lost an object."""
         c = self.config
         source = _oriented_cloud(part, c.voxel)
         features = _with_features(source, c.voxel)
         distance = 1.5 * c.voxel
-        coarse = _reg.registration_ransac_based_on_feature_matching(
-            source, model.cloud, features, model.features, False, distance,
-            _reg.TransformationEstimationPointToPoint(False), 3,
-            [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-             _reg.CorrespondenceCheckerBasedOnDistance(distance)],
-            _reg.RANSACConvergenceCriteria(c.ransac_iterations, c.ransac_confidence))
-        fine = _reg.registration_icp(source, model.cloud, c.icp_distance, coarse.transformation,
-                                     _reg.TransformationEstimationPointToPlane())
-        return float(fine.fitness), float(fine.inlier_rmse), np.asarray(fine.transformation)
+        runs = []
+        for _ in range(max(1, c.ransac_restarts)):
+            coarse = _reg.registration_ransac_based_on_feature_matching(
+                source, model.cloud, features, model.features, False, distance,
+                _reg.TransformationEstimationPointToPoint(False), 3,
+                [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+                 _reg.CorrespondenceCheckerBasedOnDistance(distance)],
+                _reg.RANSACConvergenceCriteria(c.ransac_iterations, c.ransac_confidence))
+            fine = _reg.registration_icp(source, model.cloud, c.icp_distance,
+                                         coarse.transformation,
+                                         _reg.TransformationEstimationPointToPlane())
+            runs.append((float(fine.fitness), float(fine.inlier_rmse),
+                         np.asarray(fine.transformation)))
+        return max(runs, key=lambda run: (run[0], -run[1]))
 
     def detect(self, cloud: PointCloud) -> list[BaselineDetection]:
         o3d.utility.random.seed(self.config.seed)   # RANSAC: the same answer every time
