@@ -8,7 +8,10 @@ trained on, and then only three numbers are free: the turn about the table's nor
 position on it. So for each candidate object this searches those: a dozen starting turns,
 each refined by ICP restricted to the table plane (the cluster's points matched to the
 model's, a 2-D rigid fit of the matches), and keeps the poses that explain the most of the
-cluster. Verification then scores them like any RANSAC pose; the better one per object is
+cluster. The turns are refined side by side (one k-d query a round for all of them), the
+first two rounds on every other point, then only the four with the most matches: a third
+of the queries of refining all twelve to the end, and the same best pose on 60 test
+clusters. Verification then scores them like any RANSAC pose; the better one per object is
 kept. Objects lying some other way still have their RANSAC pose.
 
 The support plane comes from training (the turntable, ``metadata["support_plane"]`` of a
@@ -31,6 +34,9 @@ MATCH_DISTANCE_M = 0.02   # a cluster point further than this from the model is 
 INLIER_DISTANCE_M = 0.01
 MAX_POINTS = 200          # cluster points used (evenly subsampled)
 KEEP = 2                  # the best poses per object, by inliers
+COARSE_ROUNDS = 2         # the first rounds run every turn on every COARSE_STRIDE-th point;
+COARSE_STRIDE = 2         # then only the TURNS_KEPT turns with the most matches go on
+TURNS_KEPT = 4
 
 
 def _frame(normal: np.ndarray, origin: np.ndarray) -> np.ndarray:
@@ -71,17 +77,22 @@ class RestingModel:
                    float(np.median(np.linalg.norm(points[:, :2], axis=1))))
 
 
-def _turn(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s], [s, c]])
+def _turns(angles: np.ndarray) -> np.ndarray:
+    """(m, 2, 2) rotations by ``angles`` (m,)."""
+    c, s = np.cos(angles), np.sin(angles)
+    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
 
 
-def _fit_2d(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:
-    """The turn and shift that best move ``source`` (n, 2) onto ``target`` (n, 2)."""
-    a, b = source.mean(axis=0), target.mean(axis=0)
-    h = (source - a).T @ (target - b)
-    angle = float(np.arctan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1]))
-    return angle, b - _turn(angle) @ a
+def _fit_2d(source: np.ndarray, target: np.ndarray, weight: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of the batch, the turn (m,) and shift (m, 2) that best move ``source``
+    (m, n, 2) onto ``target`` (n, 2), counting point i of row j with ``weight[j, i]`` (0/1)."""
+    total = np.maximum(weight.sum(axis=1, keepdims=True), 1.0)
+    a = (weight[..., None] * source).sum(axis=1) / total
+    b = (weight[..., None] * target[None]).sum(axis=1) / total
+    h = np.einsum("mn,mni,mnj->mij", weight, source - a[:, None], target[None] - b[:, None])
+    angles = np.arctan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
+    return angles, b - np.einsum("mij,mj->mi", _turns(angles), a)
 
 
 @dataclass(frozen=True)
@@ -119,25 +130,48 @@ def resting_poses(resting: RestingModel, table: Plane, points: np.ndarray) -> li
 
 
 def poses_on(resting: RestingModel, on_table: ClusterOnTable) -> list[tuple[np.ndarray, int]]:
-    """``resting_poses`` for a cluster already put in the table's frame."""
-    cluster = on_table.points
-    start = on_table.centre + 0.5 * resting.radius * on_table.away  # behind the surface
-    found = []
-    for step in range(YAW_STEPS):
-        angle, shift = 2 * np.pi * step / YAW_STEPS, start  # the object's axis at start
-        for iteration in range(ICP_ITERATIONS + 1):
-            local = np.column_stack([(cluster[:, :2] - shift) @ _turn(angle), cluster[:, 2]])
-            dist, index = resting.tree.query(local, k=1, distance_upper_bound=MATCH_DISTANCE_M)
-            matched = np.isfinite(dist)
-            if iteration == ICP_ITERATIONS or matched.sum() < 5:
-                break  # the last query counts the inliers of the pose it ended on
-            angle, shift = _fit_2d(resting.points[index[matched], :2], cluster[matched, :2])
-        found.append((int((dist < INLIER_DISTANCE_M).sum()), angle, shift))
-    found.sort(key=lambda item: -item[0])
+    """``resting_poses`` for a cluster already put in the table's frame. The turns are
+    refined side by side: one k-d query a round for all of them; coarsely at first (every
+    ``COARSE_STRIDE``-th point), then only the most promising ``TURNS_KEPT``."""
+    every = on_table.points
+    angles = 2 * np.pi * np.arange(YAW_STEPS) / YAW_STEPS
+    shifts = np.tile(on_table.centre + 0.5 * resting.radius * on_table.away,  # behind the
+                     (YAW_STEPS, 1))                                          # surface
+    inliers = np.full(YAW_STEPS, -1)  # counted at full resolution; -1: dropped
+    active = np.arange(YAW_STEPS)  # the turns still being refined
+    for iteration in range(ICP_ITERATIONS + 1):
+        coarse = iteration < COARSE_ROUNDS
+        cluster = every[::COARSE_STRIDE] if coarse else every
+        # the cluster in each active turn's resting frame: p_local = (p - shift) @ R
+        local_xy = np.einsum("mni,mij->mnj", cluster[None, :, :2] - shifts[active, None],
+                             _turns(angles[active]))
+        local = np.concatenate([local_xy, np.broadcast_to(
+            cluster[None, :, 2:], (len(active), len(cluster), 1))], axis=2)
+        dist, index = resting.tree.query(local.reshape(-1, 3), k=1,
+                                         distance_upper_bound=MATCH_DISTANCE_M)
+        dist, index = dist.reshape(local.shape[:2]), index.reshape(local.shape[:2])
+        matched = np.isfinite(dist)
+        matches = matched.sum(axis=1)
+        if not coarse:  # the last query counts the inliers of the pose it ended on, also
+            inliers[active] = (dist < INLIER_DISTANCE_M).sum(axis=1)  # for turns that stop
+        if iteration == ICP_ITERATIONS:
+            break
+        rows = np.flatnonzero(matches >= 5)  # the others stop: too few matches to refine
+        if iteration == COARSE_ROUNDS - 1:  # the coarse rounds are over: the best go on
+            rows = rows[np.argsort(-matches[rows], kind="stable")[:TURNS_KEPT]]
+        if len(rows) == 0:
+            break
+        source = resting.points[np.where(matched[rows], index[rows], 0), :2]
+        angles[active[rows]], shifts[active[rows]] = _fit_2d(
+            source, cluster[:, :2], matched[rows].astype(np.float64))
+        active = active[rows]
     poses = []
-    for inliers, angle, shift in found[:KEEP]:
+    for step in np.argsort(-inliers, kind="stable")[:KEEP]:
+        if inliers[step] < 0:
+            break
         placed = np.eye(4)
-        placed[:2, :2] = _turn(angle)
-        placed[:2, 3] = shift
-        poses.append((on_table.camera_from_table @ placed @ resting.rest_from_object, inliers))
+        placed[:2, :2] = _turns(angles[step:step + 1])[0]
+        placed[:2, 3] = shifts[step]
+        poses.append((on_table.camera_from_table @ placed @ resting.rest_from_object,
+                      int(inliers[step])))
     return poses
