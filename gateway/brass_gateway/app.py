@@ -27,6 +27,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from brass import _keys
 from brass._codec import Encoding, encode
+from brass._direct import sweep_sockets
 from brass._exceptions import BrassError, InternalError, NotFound
 from brass._references import ServiceRef
 from brass_registry.catalog import CachedCatalog
@@ -131,15 +132,20 @@ async def _warm_up(app: FastAPI) -> None:
 
 
 async def _sweep_payloads(state: GatewayState) -> None:
-    """Remove payload files that nobody collected: their caller gave up or a worker died
-    holding them."""
+    """Remove payload files that nobody collected (their caller gave up or a worker died
+    holding them), and the reply sockets of gateways that are gone."""
     sweep = getattr(state.payloads, "sweep", None)
+    directory = getattr(state.payloads, "directory", None)
     while sweep is not None:
         await asyncio.sleep(PAYLOAD_SWEEP_S)
         try:
             removed = await asyncio.to_thread(sweep)
             if removed:
                 log.info("removed %d abandoned payload(s)", removed)
+            if directory is not None:
+                gone = await asyncio.to_thread(sweep_sockets, directory)
+                if gone:
+                    log.info("removed %d reply socket(s) of gateways that are gone", gone)
         except OSError:
             log.warning("sweeping payloads failed", exc_info=True)
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import re
 import socket
+import stat
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -35,6 +36,7 @@ MAX_FRAME = INLINE_LIMIT + 4096  # larger bodies travel as payload files
 RETRY_AFTER_S = 5.0              # a socket that failed is not tried again for this long
 SEND_TIMEOUT_S = 1.0
 FOLDER = ".replies"              # in the payload folder; the gateways' own
+STALE_SOCKET_S = 60.0            # a socket nobody listens on is removed once this old
 _SOCKET_NAME = re.compile(r"^\.replies/[A-Za-z0-9-]{1,64}\.sock$")
 
 
@@ -44,6 +46,34 @@ def socket_name(gateway_id: str) -> str:
     if not _SOCKET_NAME.match(name):
         raise ValueError(f"gateway id {gateway_id!r}: expected letters, digits and '-'")
     return name
+
+
+def sweep_sockets(payload_dir: Path, older_than_s: float = STALE_SOCKET_S) -> int:
+    """Remove the reply sockets nobody listens on any more (a gateway that was killed
+    leaves its socket behind), leaving those newer than ``older_than_s``; how many were
+    removed. A socket is stale when connecting to it is refused; a gateway's server takes
+    the probe as a connection that closes at once."""
+    cutoff = time.time() - older_than_s
+    removed = 0
+    try:
+        entries = list((payload_dir / FOLDER).iterdir())
+    except FileNotFoundError:
+        return 0
+    for path in entries:
+        try:
+            info = path.lstat()
+            if not stat.S_ISSOCK(info.st_mode) or info.st_mtime >= cutoff:
+                continue
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+                probe.settimeout(SEND_TIMEOUT_S)
+                try:
+                    probe.connect(str(path))
+                except ConnectionRefusedError:
+                    path.unlink()
+                    removed += 1
+        except OSError:  # gone meanwhile, or busy: left for the next sweep
+            continue
+    return removed
 
 
 def frame(request_id: str, status: int, body: bytes, body_ref: str) -> bytes:

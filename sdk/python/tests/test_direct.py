@@ -128,3 +128,22 @@ def test_the_payload_sweeper_leaves_a_gateways_reply_socket(folder):
         assert sorted(os.listdir(folder / _direct.FOLDER)) == ["gw-3-c.sock"]
     finally:
         server.close()
+
+
+def test_the_sockets_of_gateways_that_are_gone_are_swept_and_only_those(folder):
+    import os
+
+    live = _listen(folder / socket_name("gw-live"))
+    for name in ("gw-dead", "gw-starting"):  # bound, then closed without removing the file
+        _listen(folder / socket_name(name)).close()
+    (folder / _direct.FOLDER / "notes.txt").write_text("not a socket")
+    try:
+        for name in ("gw-live", "gw-dead"):
+            os.utime(folder / socket_name(name), (0, 0), follow_symlinks=False)
+        os.utime(folder / _direct.FOLDER / "notes.txt", (0, 0))
+        assert _direct.sweep_sockets(folder, older_than_s=60) == 1
+        assert sorted(os.listdir(folder / _direct.FOLDER)) == [
+            "gw-live.sock", "gw-starting.sock", "notes.txt"]
+        assert _direct.sweep_sockets(folder / "elsewhere") == 0  # no reply folder: nothing
+    finally:
+        live.close()
