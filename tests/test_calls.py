@@ -131,6 +131,39 @@ def test_large_calls_reuse_the_files_of_earlier_ones_and_return_only_their_own(e
     assert verbose.echo_cloud(clouds[1], "verbose")[0] == clouds[1]  # re-encoded both ways
 
 
+def test_a_call_sent_again_with_its_id_after_a_large_reply_is_a_409_saying_why(echo):
+    """A retried call's reply is kept only when it is inline (up to 64 KB): a large one is
+    a payload file, gone once sent. The repeat is told so, at once, instead of running the
+    method again or waiting for its deadline."""
+    body = encode_binary({"inputs": {"point_cloud": brass.PointCloud.to_wire(
+        organized_cloud(240, 320, seed=7)), "note": "large"}})
+    headers = {"content-type": Encoding.BINARY.value, "accept": Encoding.BINARY.value,
+               "x-request-id": "large-0123456789ab"}
+    with echo.http() as http:
+        first = http.post("/v1/services/test/echo/1.0.0/echo_cloud", headers=headers,
+                          content=body)
+        again = http.post("/v1/services/test/echo/1.0.0/echo_cloud", headers=headers,
+                          content=body)
+    assert first.status_code == 200
+    assert again.status_code == 409, again.content[:300]
+    error = decode_binary(again.content)["error"]
+    assert error["type"] == "Conflict" and "large-0123456789ab" in error["message"]
+    assert "answered already" in error["message"] and "new X-Request-Id" in error["message"]
+
+
+def test_a_request_id_the_gateway_cannot_use_is_a_400_and_a_uuid_is_used(echo):
+    body = {"inputs": {"value": [1, 2]}}
+    with echo.http() as http:
+        bad = http.post("/v1/services/test/echo/1.0.0/echo", json=body,
+                        headers={"x-request-id": "not an id!"})
+        uuid = http.post("/v1/services/test/echo/1.0.0/echo", json=body,
+                         headers={"x-request-id": "3f1c9a2e-8b7d-4e6f-9a01-2b3c4d5e6f70"})
+    assert bad.status_code == 400
+    assert "X-Request-Id 'not an id!'" in bad.json()["error"]["message"]
+    assert uuid.status_code == 200
+    assert uuid.json()["meta"]["request_id"] == "3f1c9a2e-8b7d-4e6f-9a01-2b3c4d5e6f70"
+
+
 def _answered(platform, method):
     """How many calls of ``test/echo`` ``method`` the gateway has answered with 200."""
     with platform.http() as http:

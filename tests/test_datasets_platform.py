@@ -380,3 +380,28 @@ def test_large_files_stream_one_by_one_both_ways(platform, tmp_path):
     assert pulled.downloaded_blobs == 2
     assert (tmp_path / "copy" / name).read_bytes() == big
     assert not list((tmp_path / "copy" / "scans").glob(".*"))  # no temporary file left
+
+
+def _append_with_id(platform, request_id: str, record: str):
+    body = {"inputs": {"record": record, "delay": 0.0, "pid_file": ""},
+            "data_mapping": {"log": "lab/retried_log"}}
+    with platform.http() as http:
+        return http.post("/v1/services/test/retried/latest/append", json=body,
+                         headers={"x-request-id": request_id})
+
+
+def test_a_call_sent_again_with_its_id_gets_the_first_reply_and_writes_once(platform,
+                                                                            tmp_path):
+    """Request ids make retries idempotent (DESIGN.md): a client that did not see its reply
+    sends the call again with the same X-Request-Id; the worker finds the call answered and
+    replies with the answer its done marker kept, without running the method again."""
+    transfer(platform).push(make_tree(tmp_path / "log", {"README": b"log"}), "lab/retried_log")
+    platform.load(Recorder, "test/retried")
+    first = _append_with_id(platform, "retry-0123456789ab", "once")
+    again = _append_with_id(platform, "retry-0123456789ab", "once")
+    assert first.status_code == again.status_code == 200, again.text
+    assert again.json() == first.json()  # meta too: the worker and the method's duration
+    assert _records(platform, "lab/retried_log") == ["once"]
+    other = _append_with_id(platform, "retry-ba9876543210", "twice")
+    assert other.status_code == 200 and other.json()["outputs"]["lines_seen"] == 1
+    assert _records(platform, "lab/retried_log") == ["once", "twice"]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import time
 from collections.abc import AsyncIterator
 from functools import lru_cache
@@ -39,6 +40,7 @@ from .ros_bodies import RosCall
 from .state import GatewayState, type_of
 
 log = logging.getLogger("brass.gateway")
+_CHOSEN_ID = re.compile(r"[A-Za-z0-9_-]{8,64}")
 BODY_KEYS = {"inputs", "data_mapping", "timeout_s"}
 _service_ref = lru_cache(maxsize=4096)(ServiceRef.parse)  # every call parses its route
 
@@ -57,11 +59,21 @@ def headers_of(request: Request) -> dict[str, str]:
 
 
 def request_id(request: Request) -> tuple[str, bool]:
-    """The call's id, and whether the client chose it (a retry may reuse it)."""
-    given = headers_of(request).get("x-request-id", "")
-    if 8 <= len(given) <= 64 and given.isalnum():
+    """The call's id, and whether the client chose it (a retry may reuse it: the same id
+    gets the same answer). 400 for an id that is not 8-64 letters, digits, '-' or '_' (a
+    UUID is one): ignored, the client would believe its retries safe."""
+    given = headers_of(request).get("x-request-id")
+    if given is None:
+        return _new_id(), False
+    if is_request_id(given):
         return given, True
-    return _new_id(), False
+    raise BadRequest(f"X-Request-Id {given[:80]!r}: expected 8 to 64 letters, digits, '-' or "
+                     "'_' (a UUID, say)", header="x-request-id")
+
+
+def is_request_id(text: str) -> bool:
+    """Whether ``text`` may be a call's (and so a job's) id."""
+    return _CHOSEN_ID.fullmatch(text) is not None
 
 
 class _RandomIds:
@@ -240,10 +252,11 @@ async def resolve_mapping(state: GatewayState, manifest: ServiceManifest, mappin
 async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
                       version: str, method: str) -> Response:
     started = time.perf_counter()
-    rid, chosen = request_id(request)
+    rid, chosen = _new_id(), False
     labels = (f"{ns}/{name}", version, method)
     status = 500
     try:
+        rid, chosen = request_id(request)
         response = await _call(state, request, rid, chosen, ns, name, version, method)
         status = response.status_code
         labels = (f"{ns}/{name}", response.headers.get("x-brass-version", version), method)

@@ -12,7 +12,7 @@ from brass._codec import Encoding, decode_binary, encode
 from brass._exceptions import NotFound
 from brass_registry.identity import Action, authorize
 
-from .calls import reply_encoding
+from .calls import is_request_id, reply_encoding
 from .state import GatewayState
 
 FINAL_STATES = {"succeeded", "failed", "cancelled"}
@@ -22,7 +22,7 @@ async def _job(state: GatewayState, request: Request, job_id: str) -> dict[str, 
     identity = await state.identify(request.headers.get("authorization"))
     authorize(identity, Action.CALL, f"job {job_id}")
     assert identity is not None
-    raw = await state.redis.hgetall(_keys.job(job_id)) if job_id.isalnum() else {}
+    raw = await state.redis.hgetall(_keys.job(job_id)) if is_request_id(job_id) else {}
     job = {k.decode(): v for k, v in raw.items()}
     owner = job.get("owner", b"").decode()
     if not job or (owner != identity.name and not identity.is_admin):

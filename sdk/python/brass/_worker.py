@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgpack
+
 from . import _keys
 from ._codec import decode_binary, encode_binary_parts
 from ._context import CallContext
@@ -30,6 +32,7 @@ from ._direct import DirectReplies, frame
 from ._exceptions import (
     BrassError,
     Cancelled,
+    Conflict,
     DeadlineExceeded,
     InternalError,
     NotFound,
@@ -50,13 +53,19 @@ FAST_CALL_S = 0.002
 FLUSH_AFTER_S = 0.001
 BROKER_LOST_EXIT_S = 10.0
 BLOCK_S = 1.0  # a read waits this long for requests before the loop looks around again
+# A request whose id the client chose may come again once answered (a retry): its done
+# marker keeps the answer, msgpack [status, body], after this prefix, when the body is
+# inline (up to INLINE_LIMIT), and the repeat gets the same reply without running again.
+ANSWER = b"answer:"
 
 # Answered entries are deleted, so a stream's length is its queue depth (waiting + running).
 # KEYS: done, stream, reply stream, job hash; "none" is the stream again (every key named must
 # be one the worker's Redis user may touch, and '' is none of them)
-# ARGV: group, entry id, worker id, done ttl, status, body, body ref, request id, maxlen, state
+# ARGV: group, entry id, done marker (the worker id, or ANSWER + the answer), done ttl, status,
+# body, body ref, request id, maxlen, state, updated, replay ("1": a repeated request answered
+# again from the marker: the reply is written although the marker is there)
 _FINISH = """
-if redis.call('SET', KEYS[1], ARGV[3], 'NX', 'EX', ARGV[4]) then
+if redis.call('SET', KEYS[1], ARGV[3], 'NX', 'EX', ARGV[4]) or ARGV[12] == '1' then
   if KEYS[3] ~= KEYS[2] then
     redis.call('XADD', KEYS[3], 'MAXLEN', '~', ARGV[9], '*', 'id', ARGV[8],
                'status', ARGV[5], 'body', ARGV[6], 'body_ref', ARGV[7])
@@ -215,21 +224,20 @@ class Worker:
         batch = [(entry_id, {k.decode(): v for k, v in raw.items()}) for entry_id, raw in entries]
         suspects = [i for i, (_, fields) in enumerate(batch)
                     if redelivered or fields.get(_keys.F_MAY_REPEAT) == b"1"]
-        already_done = [False] * len(batch)
+        already_done: list[bytes | None] = [None] * len(batch)  # their done markers
         if suspects:
             pipe = self.redis.pipeline(transaction=False)
             for i in suspects:
-                pipe.exists(_keys.done(self.config.service, batch[i][1][_keys.F_ID].decode()))
-            for i, exists in zip(suspects, pipe.execute()):
-                already_done[i] = bool(exists)
+                pipe.get(_keys.done(self.config.service, batch[i][1][_keys.F_ID].decode()))
+            for i, marker in zip(suspects, pipe.execute()):
+                already_done[i] = marker
         ready: list[_Finish] = []
         first_ready = 0.0
         for (entry_id, fields), done in zip(batch, already_done):
             if self.stopping.is_set():
                 break  # left pending: another worker claims it
-            if done:  # a redelivered request that was answered already
-                rid = fields[_keys.F_ID].decode()
-                ready.append(self._prepare_finish(entry_id, rid, {}, "", 0, {}))
+            if done is not None:  # answered already
+                ready.append(self._answered_already(entry_id, fields, done))
                 continue
             if redelivered:  # another worker may answer it too: only the script decides
                 fields.pop(_keys.F_REPLY_SOCKET, None)
@@ -245,6 +253,28 @@ class Worker:
 
     def handle(self, entry_id: bytes, raw: dict[bytes, bytes]) -> None:
         self._flush(self.handle_batch([(entry_id, raw)]))
+
+    def _answered_already(self, entry_id: bytes, fields: dict[str, bytes],
+                          marker: bytes) -> _Finish:
+        """A request whose id was answered already. A duplicate of a redelivered request
+        is only acknowledged: its reply went first. A call the client sent again with its
+        id gets the reply kept in the done marker, or, when the reply was too large to be
+        kept, a 409 that says so: either way the method does not run twice."""
+        rid = fields[_keys.F_ID].decode()
+        if (fields.get(_keys.F_MAY_REPEAT) != b"1" or fields.get(_keys.F_JOB) == b"1"
+                or not fields.get(_keys.F_REPLY_TO)):
+            return self._prepare_finish(entry_id, rid, {}, "", 0, {})
+        if marker.startswith(ANSWER):
+            status, body = msgpack.unpackb(marker[len(ANSWER):])
+            tree = decode_binary(body)
+        else:
+            exc = Conflict(f"call {rid} of {self.config.service} was answered already and "
+                           f"its reply was not kept (only replies up to {INLINE_LIMIT} bytes "
+                           "are): send it with a new X-Request-Id to run it again",
+                           request_id=rid)
+            status, tree = exc.status, {"error": exc.to_wire()}
+        log.info("request %s was answered already: replying %s again", rid, status)
+        return self._prepare_finish(entry_id, rid, fields, "", status, tree, replay=True)
 
     def _answer(self, entry_id: bytes, fields: dict[str, bytes]) -> _Finish:
         rid = fields[_keys.F_ID].decode()
@@ -445,7 +475,8 @@ class Worker:
 
     # -- the reply
     def _prepare_finish(self, entry_id: bytes, rid: str, fields: dict[str, bytes],
-                        job_key: str, status: int, tree: dict[str, Any]) -> _Finish:
+                        job_key: str, status: int, tree: dict[str, Any],
+                        replay: bool = False) -> _Finish:
         parts = encode_binary_parts(tree)
         reply_to = fields.get(_keys.F_REPLY_TO, b"").decode()
         ref, encoded = "", b""
@@ -461,12 +492,15 @@ class Worker:
         body_ref = (fields.get(_keys.F_BODY_REF)
                     if fields.get(_keys.F_BODY_KEPT) != b"1" else None)
         direct = fields.get(_keys.F_REPLY_SOCKET, b"").decode() if reply_to else ""
+        marker: str | bytes = self.config.worker_id
+        if fields.get(_keys.F_MAY_REPEAT) == b"1" and reply_to and not ref and not job_key:
+            marker = ANSWER + msgpack.packb([status, encoded], use_bin_type=True)
         return _Finish(entry_id, rid,
                        [_keys.done(self.config.service, rid), self.stream,
                         reply_to or self.stream, job_key or self.stream],
-                       [_keys.GROUP, entry_id, self.config.worker_id, _keys.DONE_TTL_S, status,
+                       [_keys.GROUP, entry_id, marker, _keys.DONE_TTL_S, status,
                         b"" if ref else encoded, ref, rid, _keys.REPLY_STREAM_MAXLEN, state,
-                        f"{time.time():.3f}"],
+                        f"{time.time():.3f}", "1" if replay else "0"],
                        ref or None, body_ref.decode() if body_ref else None,
                        frame(rid, status, b"" if ref else encoded, ref) if direct else None,
                        direct)
