@@ -256,12 +256,10 @@ class Recognizer:
         """Section 2.2.4.2: the colour ratio check drops the hypotheses whose colour the
         pose contradicts; of the rest the best by s^NN must pass the ratio test against the
         runner-up and rank first in at least half of the model scores. Without verification
-        (Table 2.6) only the ratio test on s^NN is left. The colour candidates (no SIFT
-        correspondence, s^NN = 0) take no part: the rules can never declare them, and their
-        resting poses' scores must not outrank the object the SIFT evidence is for."""
+        (Table 2.6) only the ratio test on s^NN is left."""
         cfg = self.config
         passes = self._colour_passes(e) if cfg.verification else np.ones(len(e.objects), bool)
-        left = np.flatnonzero(passes & (e.raw[:, 0] > 0))
+        left = np.flatnonzero(passes)
         if len(left) == 0:
             return None
         raw = e.raw[left]

@@ -84,13 +84,6 @@ def test_a_wrong_object_whose_colour_the_pose_contradicts_does_not_veto_the_righ
     assert found is not None and found[0] == 1
 
 
-def test_a_colour_candidate_does_not_outrank_the_object_the_sift_evidence_is_for():
-    # row 1: no SIFT correspondence (s^NN = 0), posed by a resting pose that verifies
-    # better than row 0's in every score; the rules cannot declare it, nor may it veto
-    found = declared([[40, 30, 25, 20], [0, 35, 38, 45]])
-    assert found == (0, 40.0)
-
-
 def test_no_hypothesis_passing_the_colour_check_declares_nothing():
     assert declared([[40, 30, 10, 20], [25, 20, 20, 25]]) is None
 
