@@ -12,6 +12,7 @@ import tarfile
 import threading
 from pathlib import Path
 
+import httpx
 import pytest
 from brass_test_services import Recorder, StartupCounter
 
@@ -405,3 +406,18 @@ def test_a_call_sent_again_with_its_id_gets_the_first_reply_and_writes_once(plat
     other = _append_with_id(platform, "retry-ba9876543210", "twice")
     assert other.status_code == 200 and other.json()["outputs"]["lines_seen"] == 1
     assert _records(platform, "lab/retried_log") == ["once", "twice"]
+    # another caller's call with the same id gets neither the answer nor a second run
+    token = TokenStore(platform.redis()).create_sync("retry-other", {"call", "dataset-read",
+                                                                      "dataset-write"})
+    add_owner_sync(platform.redis(), "lab", "retry-other")
+    with httpx.Client(base_url=platform.url, timeout=60,
+                      headers={"authorization": f"Bearer {token}"}) as http:
+        stolen = http.post("/v1/services/test/retried/latest/append", headers={
+            "x-request-id": "retry-0123456789ab"}, json={
+            "inputs": {"record": "theirs", "delay": 0.0, "pid_file": ""},
+            "data_mapping": {"log": "lab/retried_log"}})
+    assert stolen.status_code == 409, stolen.text
+    assert "another caller" in stolen.json()["error"]["message"]
+    assert "once" not in stolen.text
+    assert _records(platform, "lab/retried_log") == ["once", "twice"]
+

@@ -51,3 +51,58 @@ def test_job_over_plain_http(platform, slow):
         view = wait_for(lambda: (v := http.get(f"/v1/jobs/{job_id}").json())["state"]
                         == "succeeded" and v, 30, what="the job to finish")
     assert view["progress"] == 1.0 and view["outputs"]["worker_pid"].isdigit()
+
+
+def test_a_job_submitted_again_with_its_id_is_not_queued_twice_nor_taken(platform, slow):
+    """A retried submission with the client's id points at the same job; the id of someone
+    else's job is a 409, and the job stays its owner's."""
+    from brass_registry.identity import TokenStore
+
+    other = TokenStore(platform.redis()).create_sync("jobs-other", {"call"})
+    body = {"inputs": {"seconds": 0.1, "pid_file": ""}}
+    url = "/v1/services/test/slow_jobs/latest/sleep?mode=job"
+    with platform.http() as http:
+        first = http.post(url, json=body, headers={"x-request-id": "myjob0123456789"})
+        assert first.status_code == 202 and first.json()["job_id"] == "myjob0123456789"
+        wait_for(lambda: http.get("/v1/jobs/myjob0123456789").json()["state"] == "succeeded",
+                 30, what="the job to finish")
+        again = http.post(url, json=body, headers={"x-request-id": "myjob0123456789"})
+        assert again.status_code == 202
+        assert again.json() == {"job_id": "myjob0123456789", "state": "succeeded",
+                                "url": "/v1/jobs/myjob0123456789"}
+        taken = http.post(url, json=body, headers={"x-request-id": "myjob0123456789",
+                                                   "authorization": f"Bearer {other}"})
+        assert taken.status_code == 409 and "is taken" in taken.json()["error"]["message"]
+        assert http.get("/v1/jobs/myjob0123456789").json()["state"] == "succeeded"
+
+
+def test_a_call_that_missed_its_deadline_in_the_queue_runs_when_sent_again(platform):
+    """A call that failed before its method started keeps no answer to replay: the worker
+    was busy, the call's deadline passed in the queue; sent again with its id, it runs."""
+    import threading
+
+    from brass import _keys
+
+    platform.load(Slow, "test/slow_late")
+    service, rid = "test/slow_late@1.0.0", "late0123456789ab"
+    url = "/v1/services/test/slow_late/1.0.0/sleep"
+    busy = threading.Thread(target=lambda: platform.connect("brass://test/slow_late").sleep(
+        3.0, ""))
+    busy.start()
+    try:
+        with platform.http() as http:
+            wait_for(lambda: platform.redis().xpending(_keys.stream(service), _keys.GROUP)[
+                "pending"] == 1, 30, what="a worker to take the busy call")
+            late = http.post(url, json={"inputs": {"seconds": 0.0, "pid_file": ""},
+                                        "timeout_s": 0.5}, headers={"x-request-id": rid})
+            assert late.status_code == 504
+            redis = platform.redis()
+            wait_for(lambda: redis.xlen(_keys.stream(service)) == 0
+                     and not redis.exists(_keys.done(service, rid)), 30,
+                     what="the late call to be answered and its marker to lapse")
+            again = http.post(url, json={"inputs": {"seconds": 0.0, "pid_file": ""}},
+                              headers={"x-request-id": rid})
+        assert again.status_code == 200, again.text
+        assert again.json()["outputs"]["worker_pid"].isdigit()
+    finally:
+        busy.join(timeout=30)

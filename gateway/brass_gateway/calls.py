@@ -9,6 +9,7 @@ encoding the client asked for.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -24,7 +25,7 @@ from starlette.requests import ClientDisconnect
 
 from brass import _keys
 from brass._codec import Encoding, decode, decode_binary, encode, encode_binary
-from brass._exceptions import BadRequest, NotFound, PayloadTooLarge, ValidationError
+from brass._exceptions import BadRequest, Conflict, NotFound, PayloadTooLarge, ValidationError
 from brass._manifest import MethodManifest, RuntimeKind, ServiceManifest
 from brass._payloads import INLINE_LIMIT
 from brass._peer import MAX_CALL_DEPTH
@@ -472,9 +473,10 @@ class _FileReply(Response):
         finally:
             rest = getattr(self.body, "rest", None)
             self.body = b""
-            if rest is not None:
-                rest.release()
-            view.release()
+            with contextlib.suppress(BufferError):
+                if rest is not None:
+                    rest.release()
+                view.release()
             try:
                 self._mapped.close()
             except BufferError:  # the server holds a view of it still
@@ -493,14 +495,34 @@ def _error_headers(tree: Any) -> dict[str, str]:
     return {"retry-after": str(retry)} if retry is not None else {}
 
 
+# KEYS: the job hash; ARGV: owner, service, method, created, ttl
+_NEW_JOB = """
+if redis.call('HSETNX', KEYS[1], 'owner', ARGV[1]) == 1 then
+  redis.call('HSET', KEYS[1], 'state', 'queued', 'service', ARGV[2], 'method', ARGV[3],
+             'progress', '0', 'message', '', 'created', ARGV[4])
+  redis.call('EXPIRE', KEYS[1], ARGV[5])
+  return {1, ARGV[1], 'queued'}
+end
+return {0, redis.call('HGET', KEYS[1], 'owner'), redis.call('HGET', KEYS[1], 'state') or ''}
+"""
+
+
 async def _submit_job(state: GatewayState, service: str, method: str, rid: str,
                       fields: dict[str, Any], identity: Identity, headers: dict[str, str],
                       answer: Encoding) -> Response:
-    job_key = _keys.job(rid)
-    await state.redis.hset(job_key, mapping={
-        "state": "queued", "service": service, "method": method, "owner": identity.name,
-        "progress": "0", "message": "", "created": f"{time.time():.3f}"})
-    await state.redis.expire(job_key, _keys.JOB_TTL_S)
+    # the first submission with an id creates the job and owns it; a repeat (a retry with
+    # the client's id) is told where the job is, without queueing it again; another
+    # caller's is a 409
+    created, owner, job_state = await state.redis.eval(
+        _NEW_JOB, 1, _keys.job(rid), identity.name, service, method, f"{time.time():.3f}",
+        _keys.JOB_TTL_S)
+    if not created:
+        if owner.decode() != identity.name:
+            raise Conflict(f"job id {rid} is taken: submit the job with another "
+                           "X-Request-Id", request_id=rid)
+        tree = {"job_id": rid, "state": job_state.decode(), "url": f"/v1/jobs/{rid}"}
+        return Response(encode(tree, answer), status_code=202, media_type=answer.value,
+                        headers=headers)
     await state.broker.enqueue(service, {**fields, _keys.F_JOB: "1",
                                          _keys.F_DEADLINE: 0})
     tree = {"job_id": rid, "state": "queued", "url": f"/v1/jobs/{rid}"}

@@ -100,7 +100,8 @@ class HeadWithBody:
         before it; the rest through the transport, copied if small."""
         sent, size, view = 0, len(body), body.view
         sock = self._transport.get_extra_info("socket")
-        if sock is not None and self._transport.get_write_buffer_size() == 0:
+        if (sock is not None and self._transport.get_extra_info("sslcontext") is None
+                and self._transport.get_write_buffer_size() == 0):  # (TLS: not the socket)
             try:
                 while sent < size:
                     n = os.write(sock.fileno(), view[sent:])

@@ -54,9 +54,14 @@ FLUSH_AFTER_S = 0.001
 BROKER_LOST_EXIT_S = 10.0
 BLOCK_S = 1.0  # a read waits this long for requests before the loop looks around again
 # A request whose id the client chose may come again once answered (a retry): its done
-# marker keeps the answer, msgpack [status, body], after this prefix, when the body is
-# inline (up to INLINE_LIMIT), and the repeat gets the same reply without running again.
+# marker keeps the answer, msgpack [caller, method, status, body] after this prefix, when the
+# body is at most KEPT_ANSWER_BYTES, and a repeat by the same caller of the same method gets
+# the same reply without running again. A call that failed before its method started (its
+# deadline passed in the queue, its job was cancelled) keeps no marker to speak of: retried,
+# it runs.
 ANSWER = b"answer:"
+KEPT_ANSWER_BYTES = 16 * 1024
+NOT_STARTED_TTL_S = 2
 
 # Answered entries are deleted, so a stream's length is its queue depth (waiting + running).
 # KEYS: done, stream, reply stream, job hash; "none" is the stream again (every key named must
@@ -256,21 +261,25 @@ class Worker:
 
     def _answered_already(self, entry_id: bytes, fields: dict[str, bytes],
                           marker: bytes) -> _Finish:
-        """A request whose id was answered already. A duplicate of a redelivered request
-        is only acknowledged: its reply went first. A call the client sent again with its
-        id gets the reply kept in the done marker, or, when the reply was too large to be
-        kept, a 409 that says so: either way the method does not run twice."""
+        """A request whose id was answered already. A redelivered duplicate whose id the
+        gateway made is only acknowledged: its reply went first. A call whose id the client
+        chose (sent again, or a redelivered duplicate: the gateway takes the first reply)
+        gets the reply kept in the done marker if it is the same caller's call of the same
+        method, else a 409 that says why: either way the method does not run twice."""
         rid = fields[_keys.F_ID].decode()
         if (fields.get(_keys.F_MAY_REPEAT) != b"1" or fields.get(_keys.F_JOB) == b"1"
                 or not fields.get(_keys.F_REPLY_TO)):
             return self._prepare_finish(entry_id, rid, {}, "", 0, {})
-        if marker.startswith(ANSWER):
-            status, body = msgpack.unpackb(marker[len(ANSWER):])
-            tree = decode_binary(body)
+        kept = msgpack.unpackb(marker[len(ANSWER):]) if marker.startswith(ANSWER) else None
+        if kept is not None and kept[:2] == [fields.get(_keys.F_IDENTITY, b"").decode(),
+                                             fields[_keys.F_METHOD].decode()]:
+            status, tree = kept[2], decode_binary(kept[3])
         else:
-            exc = Conflict(f"call {rid} of {self.config.service} was answered already and "
-                           f"its reply was not kept (only replies up to {INLINE_LIMIT} bytes "
-                           "are): send it with a new X-Request-Id to run it again",
+            why = ("its reply was not kept (only replies up to "
+                   f"{KEPT_ANSWER_BYTES} bytes are)" if kept is None else
+                   "by another caller or for another method")
+            exc = Conflict(f"request id {rid} of {self.config.service} was answered already, "
+                           f"{why}: send the call with a new X-Request-Id to run it",
                            request_id=rid)
             status, tree = exc.status, {"error": exc.to_wire()}
         log.info("request %s was answered already: replying %s again", rid, status)
@@ -290,9 +299,9 @@ class Worker:
             deadline = int(fields.get(_keys.F_DEADLINE, b"0"))
             if deadline and time.time() * 1000 > deadline:
                 raise DeadlineExceeded(f"call {rid} reached its deadline before a worker was "
-                                       "free")
+                                       "free", started=False)
             if job_key and self.redis.exists(_keys.cancel(rid)):
-                raise Cancelled(f"job {rid} was cancelled before it started")
+                raise Cancelled(f"job {rid} was cancelled before it started", started=False)
             if job_key:
                 self.redis.hset(job_key, mapping={"state": "running", "worker":
                                                   self.config.worker_id})
@@ -493,12 +502,18 @@ class Worker:
                     if fields.get(_keys.F_BODY_KEPT) != b"1" else None)
         direct = fields.get(_keys.F_REPLY_SOCKET, b"").decode() if reply_to else ""
         marker: str | bytes = self.config.worker_id
-        if fields.get(_keys.F_MAY_REPEAT) == b"1" and reply_to and not ref and not job_key:
-            marker = ANSWER + msgpack.packb([status, encoded], use_bin_type=True)
+        ttl = _keys.DONE_TTL_S
+        if fields.get(_keys.F_MAY_REPEAT) == b"1" and reply_to and not job_key:
+            if _not_started(tree):
+                ttl = NOT_STARTED_TTL_S
+            elif not ref and len(encoded) <= KEPT_ANSWER_BYTES:
+                marker = ANSWER + msgpack.packb(
+                    [fields.get(_keys.F_IDENTITY, b"").decode(),
+                     fields[_keys.F_METHOD].decode(), status, encoded], use_bin_type=True)
         return _Finish(entry_id, rid,
                        [_keys.done(self.config.service, rid), self.stream,
                         reply_to or self.stream, job_key or self.stream],
-                       [_keys.GROUP, entry_id, marker, _keys.DONE_TTL_S, status,
+                       [_keys.GROUP, entry_id, marker, ttl, status,
                         b"" if ref else encoded, ref, rid, _keys.REPLY_STREAM_MAXLEN, state,
                         f"{time.time():.3f}", "1" if replay else "0"],
                        ref or None, body_ref.decode() if body_ref else None,
@@ -576,6 +591,12 @@ class _Finish:
     direct_frame: bytes | None = None  # the reply for the gateway's socket, if it has one
     direct_socket: str = ""
     sent_directly: bool = False
+
+
+def _not_started(tree: dict[str, Any]) -> bool:
+    """Whether ``tree`` is the error of a call whose method never started."""
+    error = tree.get("error")
+    return isinstance(error, dict) and error.get("details", {}).get("started") is False
 
 
 def _is_noscript(result: Any) -> bool:
