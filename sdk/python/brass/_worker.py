@@ -23,16 +23,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import msgpack
-
 from . import _keys
+from ._answers import done_marker, kept_answer
 from ._codec import decode_binary, encode_binary_parts
 from ._context import CallContext
 from ._direct import DirectReplies, frame
 from ._exceptions import (
     BrassError,
     Cancelled,
-    Conflict,
     DeadlineExceeded,
     InternalError,
     NotFound,
@@ -53,20 +51,11 @@ FAST_CALL_S = 0.002
 FLUSH_AFTER_S = 0.001
 BROKER_LOST_EXIT_S = 10.0
 BLOCK_S = 1.0  # a read waits this long for requests before the loop looks around again
-# A request whose id the client chose may come again once answered (a retry): its done
-# marker keeps the answer, msgpack [caller, method, status, body] after this prefix, when the
-# body is at most KEPT_ANSWER_BYTES, and a repeat by the same caller of the same method gets
-# the same reply without running again. A call that failed before its method started (its
-# deadline passed in the queue, its job was cancelled) keeps no marker to speak of: retried,
-# it runs.
-ANSWER = b"answer:"
-KEPT_ANSWER_BYTES = 16 * 1024
-NOT_STARTED_TTL_S = 2
 
 # Answered entries are deleted, so a stream's length is its queue depth (waiting + running).
 # KEYS: done, stream, reply stream, job hash; "none" is the stream again (every key named must
 # be one the worker's Redis user may touch, and '' is none of them)
-# ARGV: group, entry id, done marker (the worker id, or ANSWER + the answer), done ttl, status,
+# ARGV: group, entry id, done marker (the worker id, or a kept answer: _answers), its ttl, status,
 # body, body ref, request id, maxlen, state, updated, replay ("1": a repeated request answered
 # again from the marker: the reply is written although the marker is there)
 _FINISH = """
@@ -270,18 +259,7 @@ class Worker:
         if (fields.get(_keys.F_MAY_REPEAT) != b"1" or fields.get(_keys.F_JOB) == b"1"
                 or not fields.get(_keys.F_REPLY_TO)):
             return self._prepare_finish(entry_id, rid, {}, "", 0, {})
-        kept = msgpack.unpackb(marker[len(ANSWER):]) if marker.startswith(ANSWER) else None
-        if kept is not None and kept[:2] == [fields.get(_keys.F_IDENTITY, b"").decode(),
-                                             fields[_keys.F_METHOD].decode()]:
-            status, tree = kept[2], decode_binary(kept[3])
-        else:
-            why = ("its reply was not kept (only replies up to "
-                   f"{KEPT_ANSWER_BYTES} bytes are)" if kept is None else
-                   "by another caller or for another method")
-            exc = Conflict(f"request id {rid} of {self.config.service} was answered already, "
-                           f"{why}: send the call with a new X-Request-Id to run it",
-                           request_id=rid)
-            status, tree = exc.status, {"error": exc.to_wire()}
+        status, tree = kept_answer(marker, fields, self.config.service)
         log.info("request %s was answered already: replying %s again", rid, status)
         return self._prepare_finish(entry_id, rid, fields, "", status, tree, replay=True)
 
@@ -501,15 +479,9 @@ class Worker:
         body_ref = (fields.get(_keys.F_BODY_REF)
                     if fields.get(_keys.F_BODY_KEPT) != b"1" else None)
         direct = fields.get(_keys.F_REPLY_SOCKET, b"").decode() if reply_to else ""
-        marker: str | bytes = self.config.worker_id
-        ttl = _keys.DONE_TTL_S
-        if fields.get(_keys.F_MAY_REPEAT) == b"1" and reply_to and not job_key:
-            if _not_started(tree):
-                ttl = NOT_STARTED_TTL_S
-            elif not ref and len(encoded) <= KEPT_ANSWER_BYTES:
-                marker = ANSWER + msgpack.packb(
-                    [fields.get(_keys.F_IDENTITY, b"").decode(),
-                     fields[_keys.F_METHOD].decode(), status, encoded], use_bin_type=True)
+        marker, ttl = (done_marker(fields, status, tree, b"" if ref else encoded,
+                                   self.config.worker_id) if reply_to
+                       else (self.config.worker_id, _keys.DONE_TTL_S))
         return _Finish(entry_id, rid,
                        [_keys.done(self.config.service, rid), self.stream,
                         reply_to or self.stream, job_key or self.stream],
@@ -591,12 +563,6 @@ class _Finish:
     direct_frame: bytes | None = None  # the reply for the gateway's socket, if it has one
     direct_socket: str = ""
     sent_directly: bool = False
-
-
-def _not_started(tree: dict[str, Any]) -> bool:
-    """Whether ``tree`` is the error of a call whose method never started."""
-    error = tree.get("error")
-    return isinstance(error, dict) and error.get("details", {}).get("started") is False
 
 
 def _is_noscript(result: Any) -> bool:
