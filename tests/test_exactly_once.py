@@ -21,10 +21,10 @@ def test_a_redelivered_request_commits_once(redis_server, tmp_path):
     mapping = {"log": {"dataset": "lab/log", "version": base.version, "writable": True}}
 
     def run_once(worker: Worker) -> dict[str, int]:
-        _, writable = worker._attach(mapping)
+        _, writable = worker.resources.attach(mapping)
         with writable["log"].open("records.txt", "a") as f:
             f.write("side effect\n")
-        return worker._commit(writable, "request-1")
+        return worker.resources.commit(writable, "request-1")
 
     first = run_once(Worker(config, redis=redis_server))
     second = run_once(Worker(config, redis=redis_server))  # the one that claimed it

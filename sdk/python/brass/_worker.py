@@ -42,9 +42,9 @@ from ._invoke import read_inputs, write_outputs
 from ._payloads import INLINE_LIMIT, FilePayloadStore, PayloadStore, RedisPayloadStore
 from ._peer import CallOrigin, GatewayPeerCaller, PeerCaller
 from ._references import ServiceRef
-from ._resources import DataResource, WritableResource
 from ._resp import RespClient
 from ._service import MethodSpec, method_specs
+from ._worker_resources import WorkerResources
 
 log = logging.getLogger("brass.worker")
 FAST_CALL_S = 0.002
@@ -119,7 +119,7 @@ class Worker:
         # written, since unmapping 4.6 MB costs a few tenths of a millisecond here.
         self.answered_bodies: list[Any] = []
         self.call_time_ema_s = 0.0
-        self._datasets: Any = None
+        self.resources = WorkerResources(config, self.redis)
         self._peers: PeerCaller | GatewayPeerCaller | None = None
         self.direct = DirectReplies(config.payload_dir)
 
@@ -319,7 +319,7 @@ class Worker:
         inputs = read_inputs(spec, self._resolve_references(raw_inputs))
         raw_mapping = fields.get(_keys.F_MAPPING, b"{}") or b"{}"
         mapping = json.loads(raw_mapping) if raw_mapping != b"{}" else {}
-        readonly, writable = self._attach(mapping)
+        readonly, writable = self.resources.attach(mapping)
         instance = self.pool.get(readonly)
         context = CallContext(rid, method, on_progress=self._progress_reporter(job_key),
                               check_cancelled=(lambda: bool(self.redis.exists(
@@ -334,7 +334,7 @@ class Worker:
             result = getattr(instance, method)(**inputs)
             outputs = write_outputs(spec, result)
             used = {n: r.version for n, r in {**readonly, **writable}.items()}
-            used.update(self._commit(writable, rid))
+            used.update(self.resources.commit(writable, rid))
         except StatelessnessError:
             self.pool.discard(instance)  # its state can no longer be trusted
             raise
@@ -396,70 +396,6 @@ class Worker:
         return report
 
     # -- data resources
-    def _dataset_access(self) -> Any:
-        if self._datasets is None:
-            from brass_registry.datasets import open_dataset_store
-            from brass_registry.materialize import LocalMaterializer
-
-            store = open_dataset_store(self.config.datasets_dir or self.config.home / "datasets")
-            self._datasets = (store, LocalMaterializer(
-                store.blobs, self.config.cache_dir or self.config.home / "cache" / "datasets"))
-        return self._datasets
-
-    def _attach(self, mapping: dict[str, Any]) -> tuple[dict[str, DataResource],
-                                                        dict[str, WritableResource]]:
-        readonly: dict[str, DataResource] = {}
-        writable: dict[str, WritableResource] = {}
-        if not mapping:
-            return readonly, writable
-        from brass._references import DatasetRef
-
-        store, materializer = self._dataset_access()
-        for name, target in mapping.items():
-            version = store.resolve(DatasetRef.parse(f"{target['dataset']}@{target['version']}"))
-            root = materializer.materialize(version)
-            if target.get("writable"):
-                resource = WritableResource(name, str(version.qualified_name),
-                                            version.version, root, writable=True)
-                resource.committer = self._committer(resource)
-                writable[name] = resource
-            else:
-                readonly[name] = DataResource(name, version.qualified_name, version.version,
-                                              root)
-        return readonly, writable
-
-    def _committer(self, resource: WritableResource) -> Any:
-        def commit(changes: list[Any]) -> tuple[int, Path]:
-            store, materializer = self._dataset_access()
-            version = store.commit(resource.dataset, resource.version, changes,
-                                   message=f"checkpoint of {self.config.service}",
-                                   author=self.config.service)
-            return version.version, materializer.materialize(version)
-        return commit
-
-    def _commit(self, writable: dict[str, WritableResource], rid: str) -> dict[str, int]:
-        """Commit each writable resource's changes, once per request: a request redelivered
-        after its first worker committed and died finds the commit recorded and does not
-        apply the same changes again."""
-        committed = {}
-        for name, resource in writable.items():
-            if not resource.changes:
-                committed[name] = resource.version  # a checkpoint may have moved it
-                continue
-            record = _keys.committed(self.config.service, rid, name)
-            earlier = self.redis.get(record)
-            if earlier is not None:
-                committed[name] = int(earlier)
-                continue
-            store, _ = self._dataset_access()
-            version = store.commit(resource.dataset, resource.version,
-                                   list(resource.changes.values()),
-                                   message=f"call {rid} of {self.config.service}",
-                                   author=self.config.service)
-            self.redis.set(record, version.version, ex=_keys.DONE_TTL_S)
-            committed[name] = version.version
-        return committed
-
     # -- the reply
     def _prepare_finish(self, entry_id: bytes, rid: str, fields: dict[str, bytes],
                         job_key: str, status: int, tree: dict[str, Any],
