@@ -9,18 +9,22 @@ body. (A plain ext type holding the bytes would be copied by every msgpack unpac
 
 Verbose (``application/json``) writes an ndarray as ``{"dtype", "shape", "data"}`` with
 base64 data, bytes as ``{"base64": ...}``; on the way in, nested lists are accepted wherever
-an array is expected, so a person can write a call by hand with curl.
+an array is expected, so a person can write a call by hand with curl. The base64 text of
+arrays and bytes is spliced into the JSON of the rest of the tree rather than passed through
+``json.dumps`` (which scans every character of a string for escapes: 15 ms for a 640×480
+cloud, against 0.3 ms for the base64 itself with ``pybase64``).
 """
 
 from __future__ import annotations
 
-import base64
 import json
+import secrets
 import struct
 from typing import Any
 
 import msgpack
 import numpy as np
+import pybase64
 
 from ._encoding import Encoding
 from ._exceptions import BadRequest, ValidationError
@@ -187,19 +191,51 @@ def _fill(tree: Any, arrays: list[np.ndarray]) -> Any:
 
 
 def encode_verbose(tree: Any) -> bytes:
-    return json.dumps(tree, default=_json_default, separators=(",", ":"),
-                      allow_nan=False).encode()
+    return b"".join(encode_verbose_parts(tree))
 
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        array = _little_endian(obj)
-        return {"dtype": array.dtype.name, "shape": list(array.shape),
-                "data": base64.b64encode(_raw_bytes(array)).decode()}
-    if isinstance(obj, (bytes, bytearray, memoryview)):
-        return {"base64": base64.b64encode(obj).decode()}
+def encode_verbose_parts(tree: Any) -> list[bytes]:
+    """The verbose encoding as a list of buffers: the JSON of the tree with each array's and
+    bytes value's base64 text as a part of its own, never copied into a Python string."""
+    blobs: list[bytes] = []
+    marker = secrets.token_hex(12)  # stands for a blob in the JSON text
+
+    def spliced(obj: Any) -> Any:
+        if isinstance(obj, np.generic):
+            return obj.item()
+        head, key, blob = _blob_object(obj)
+        blobs.append(blob)
+        return {**head, key: marker}
+
+    text = json.dumps(tree, default=spliced, separators=(",", ":"), allow_nan=False)
+    if not blobs:
+        return [text.encode()]
+    pieces = text.encode().split(marker.encode())
+    if len(pieces) != len(blobs) + 1:  # a string of the tree holds the marker: no splicing
+        return [json.dumps(tree, default=_spelled_out, separators=(",", ":"),
+                           allow_nan=False).encode()]
+    parts = [pieces[0]]
+    for blob, piece in zip(blobs, pieces[1:]):
+        parts += (blob, piece)
+    return parts
+
+
+def _spelled_out(obj: Any) -> Any:
     if isinstance(obj, np.generic):
         return obj.item()
+    head, key, blob = _blob_object(obj)
+    return {**head, key: blob.decode()}
+
+
+def _blob_object(obj: Any) -> tuple[dict[str, Any], str, bytes]:
+    """The JSON object of an array or bytes value without its base64 text, the key that the
+    text goes under, and the text."""
+    if isinstance(obj, np.ndarray):
+        array = _little_endian(obj)
+        return ({"dtype": array.dtype.name, "shape": list(array.shape)}, "data",
+                pybase64.b64encode(_raw_bytes(array)))
+    if isinstance(obj, (bytes, bytearray, memoryview)):
+        return {}, "base64", pybase64.b64encode(obj)
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 
@@ -230,7 +266,7 @@ def _json_array(obj: dict[str, Any]) -> np.ndarray:
                        for s in shape)):
         raise ValidationError(f"array shape {shape!r} must be a list of non-negative integers")
     try:
-        raw = base64.b64decode(obj["data"], validate=True)
+        raw = pybase64.b64decode(obj["data"], validate=True)
     except ValueError:
         raise BadRequest("array 'data' is not valid base64") from None
     count = int(np.prod(shape, dtype=np.int64)) if shape else 1

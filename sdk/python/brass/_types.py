@@ -10,12 +10,12 @@ their values are plain Python values.
 
 from __future__ import annotations
 
-import base64
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
+import pybase64
 
 from ._arrays import as_array, check_finite, check_shape, describe
 from ._exceptions import ValidationError
@@ -151,7 +151,7 @@ class Bytes(BrassType):
             return bytes(value)
         if isinstance(value, dict) and set(value) == {"base64"}:
             try:
-                return base64.b64decode(value["base64"], validate=True)
+                return pybase64.b64decode(value["base64"], validate=True)
             except (ValueError, TypeError):
                 raise ValidationError(f"{where}: 'base64' is not valid base64") from None
         raise ValidationError(f"{where}: expected Bytes, got {describe(value)}")

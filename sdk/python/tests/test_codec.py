@@ -24,6 +24,7 @@ from brass._codec import (
     encode,
     encode_binary,
     encode_verbose,
+    encode_verbose_parts,
 )
 
 NIL, BIN32 = 0xC0, 0xC6
@@ -365,6 +366,28 @@ def test_verbose_encodes_arrays_and_bytes_as_documented() -> None:
     assert tree["a"] == {"dtype": "uint16", "shape": [3],
                          "data": base64.b64encode(np.arange(3, dtype="<u2").tobytes()).decode()}
     assert tree["b"] == {"base64": base64.b64encode(b"\x01\x02").decode()}
+
+
+def test_verbose_parts_hold_the_base64_text_apart_from_the_json() -> None:
+    array, blob = np.arange(6, dtype="<f4").reshape(2, 3), b"\x00\xff" * 50
+
+    parts = encode_verbose_parts({"x": [array, {"b": blob}], "s": "text"})
+
+    assert base64.b64encode(array.tobytes()) in parts
+    assert base64.b64encode(blob) in parts
+    assert json.loads(b"".join(parts)) == json.loads(encode_verbose(
+        {"x": [array, {"b": blob}], "s": "text"}))
+
+
+def test_a_string_that_holds_the_splice_marker_is_encoded_as_it_is(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("brass._codec.secrets.token_hex", lambda _: "m" * 24)
+    tree = {"a": np.arange(4, dtype=np.int32), "s": "m" * 24, "t": f"x{'m' * 24}y"}
+
+    decoded = decode_verbose(encode_verbose(tree))
+
+    assert decoded["s"] == "m" * 24 and decoded["t"] == f"x{'m' * 24}y"
+    np.testing.assert_array_equal(decoded["a"], tree["a"])
 
 
 def test_verbose_round_trip_of_nested_arrays() -> None:
