@@ -3,9 +3,13 @@ error path of the core issue (404, 422, 400, 413, 500, 503, 504)."""
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import socket
+import subprocess
+import sys
+from pathlib import Path
 from urllib.parse import urlsplit
 
 import msgpack
@@ -322,3 +326,22 @@ def test_missing_token_is_401(echo):
     assert response.status_code == 401
     bad = httpx.get(f"{echo.url}/v1/services", headers={"authorization": "Bearer nope"})
     assert bad.status_code == 401
+
+
+def test_the_readme_binary_curl_body_written_with_msgpack_alone_is_accepted(echo):
+    """README, "With curl": the binary body its script writes with plain msgpack crops."""
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    script = readme.split("python3 - > crop.msgpack <<'PY'\n", 1)[1].split("PY\n", 1)[0]
+    body = subprocess.run([sys.executable, "-c", script], capture_output=True, check=True,
+                          timeout=60).stdout
+    with echo.http() as http:
+        response = http.post("/v1/services/brass/pointcloud_filter/1.0/crop", content=body,
+                             headers={"content-type": Encoding.BINARY.value,
+                                      "accept": Encoding.VERBOSE.value})
+    assert response.status_code == 200, response.text
+    outputs = response.json()["outputs"]
+    assert outputs["removed"] == 1
+    xyz = outputs["point_cloud"]["xyz"]
+    assert xyz["shape"] == [2, 3]
+    assert np.array_equal(np.frombuffer(base64.b64decode(xyz["data"]), "<f4"),
+                          np.array([0, 0, 1, 0.2, 0, 1], np.float32))
