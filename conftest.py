@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tarfile
@@ -119,6 +120,13 @@ class Platform:
         import redis
 
         return redis.Redis.from_url((self.home / "redis_url").read_text().strip())
+
+
+def free_port() -> int:
+    """A TCP port on loopback that nothing listens on now."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
 
 
 def start_platform(home: Path, extra_env: dict[str, str] | None = None,

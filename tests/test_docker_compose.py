@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import sys
 
@@ -17,7 +16,7 @@ import yaml
 from brass_gateway.http_protocol import GatewayHttpProtocol
 from brass_registry.bundled import bundled_manifests
 from brass_registry.gateways import uvicorn_config
-from conftest import ROOT, stop_process, wait_for
+from conftest import ROOT, free_port, stop_process, wait_for
 
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
 SERVICES = COMPOSE["services"]
@@ -63,12 +62,6 @@ def test_redis_keeps_an_append_only_file_on_a_volume():
     assert "redis-data:/data" in SERVICES["redis"]["volumes"]
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def _healthy(url: str) -> bool:
     try:
         return httpx.get(f"{url}/healthz", timeout=2).status_code == 200
@@ -80,7 +73,7 @@ def test_the_gateway_command_serves_with_the_gateways_http_protocol(redis_server
     command = SERVICES["gateway"]["command"]
     assert command[:3] == ["python", "-m", "brass_registry.gateways"]
     assert uvicorn_config(None).http is GatewayHttpProtocol  # body sinks for large calls
-    port = _free_port()
+    port = free_port()
     argv = [sys.executable, *command[1:]]
     argv[argv.index("--host") + 1], argv[argv.index("--port") + 1] = "127.0.0.1", str(port)
     env = {**os.environ, "BRASS_REDIS_URL": f"unix://{redis_server.socket_file}",

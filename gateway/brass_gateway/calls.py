@@ -264,6 +264,7 @@ async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
         return response
     except Exception as exc:
         status = getattr(exc, "status", 500)
+        labels = (labels[0], request.scope.get("brass.version", version), method)
         raise
     finally:
         elapsed = time.perf_counter() - started
@@ -282,6 +283,7 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     assert identity is not None and state.limits is not None
     state.limits.take(identity.name, exempt=identity.is_admin)
     manifest = await state.catalog.resolve(ref, identity)  # private ones of others: 404
+    request.scope["brass.version"] = manifest.version  # errors from here on count under it
     spec = find_method(manifest, method)
     mode = request.query_params.get("mode", "sync") if request.scope["query_string"] else "sync"
     if mode not in ("sync", "job"):
