@@ -157,6 +157,21 @@ class Recorder(Service):
             f.write(record + "\n")
         return seen
 
+    @input(String, "record")
+    @input(String, "gate")
+    @input(String, "pid_file")
+    @output(Int, "lines_seen")
+    def append_when_opened(self, record: str, gate: str, pid_file: str) -> int:
+        """``append``, once the file ``gate`` exists: a test decides when the record goes
+        in, so it can stop the worker at a chosen point after that."""
+        Path(pid_file).write_text(str(os.getpid()))
+        deadline = time.monotonic() + 60
+        while not Path(gate).exists():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the gate {gate} was not opened within 60 s")
+            time.sleep(0.02)
+        return self.append(record, 0.0, "")
+
     @input(String, "text")
     @output(Int, "size")
     def overwrite(self, text: str) -> int:

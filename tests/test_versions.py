@@ -51,3 +51,13 @@ def test_same_version_with_another_manifest_is_409(platform):
     manifest = brass.build_manifest(Slow, "test", "immutable", "1.0.0")
     with platform.client() as client, pytest.raises(brass.Conflict, match="immutable"):
         client.load(manifest, replicas=0)
+
+
+def test_minor_range_calls_the_newest_patch_by_semver_not_by_string_or_load_order(platform):
+    # loaded newest first, so neither the last loaded nor the greatest string is the answer
+    for version in ("1.3.0", "1.2.10", "1.2.5"):
+        platform.load(Echo, "test/semver", version=version)
+    assert _version_of(platform.connect("brass://test/semver@1.2")) == "1.2.10"
+    assert _version_of(platform.connect("brass://test/semver@1.2.5")) == "1.2.5"
+    assert _version_of(platform.connect("brass://test/semver@latest")) == "1.3.0"
+    assert _version_of(platform.connect("brass://test/semver")) == "1.3.0"

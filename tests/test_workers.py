@@ -4,7 +4,9 @@ that change the instance fail with a statelessness error."""
 
 from __future__ import annotations
 
+import errno
 import os
+import secrets
 import shutil
 import signal
 import tempfile
@@ -15,6 +17,8 @@ import pytest
 from brass_test_services import Echo, Recorder, Slow, StartupCounter, Stateful
 
 import brass
+from brass import _keys
+from brass_registry.datasets import FilesystemDatasetStore
 from conftest import wait_for
 
 
@@ -66,6 +70,44 @@ def worker_writable():
     shutil.rmtree(folder, ignore_errors=True)
 
 
+def _records(platform, dataset: str) -> str:
+    """The text of ``records.txt`` in a version of a dataset (``ns/name@version``, or its
+    head), read from the platform's dataset store."""
+    store = FilesystemDatasetStore(platform.home / "datasets")
+    files = store.resolve(brass.DatasetRef.parse(dataset)).files
+    return Path(store.blob_path(files["records.txt"].blob)).read_text()
+
+
+def _head_version(platform, dataset: str) -> int:
+    store = FilesystemDatasetStore(platform.home / "datasets")
+    return store.resolve(brass.DatasetRef.parse(dataset)).version
+
+
+def _replies_written(platform, request_id: str) -> list[int]:
+    """The status of every reply workers wrote for ``request_id`` to the gateways' reply
+    streams. (A first delivery may answer on the gateway's socket instead; a redelivered
+    one never does, so a call finished by another worker is answered here or not at all.)"""
+    redis = platform.redis()
+    return [int(fields[b"status"]) for key in redis.scan_iter(match=_keys.replies("*"))
+            for _, fields in redis.xrange(key) if fields[b"id"] == request_id.encode()]
+
+
+def _assert_answered_once(platform, service: str, answer) -> None:
+    """``answer`` is the only reply written for its request, and nothing of the request
+    is left pending for yet another worker to run."""
+    assert _replies_written(platform, answer.meta["request_id"]) == [200]
+    assert platform.redis().xpending(_keys.stream(service), _keys.GROUP)["pending"] == 0
+
+
+def _exited(pid: int) -> bool:
+    """Whether process ``pid`` has exited (gone, or a zombie its parent has not reaped):
+    either way its sockets are closed."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
 def test_killed_worker_call_is_finished_by_another_once(platform, dataset, worker_writable):
     log = dataset("test/failover_log", {"README": "records"})
     platform.load(Recorder, "test/recorder", replicas=2)
@@ -87,17 +129,87 @@ def test_killed_worker_call_is_finished_by_another_once(platform, dataset, worke
     assert not caller.is_alive()
     answer = result["value"]
     assert answer.meta["worker"] and int(pid_file.read_text()) != first_pid
+    _assert_answered_once(platform, "test/recorder@1.0.0", answer)
     version = answer.meta["datasets"]["log"]
-    store_root = platform.home / "datasets"
-    from brass_registry.datasets import FilesystemDatasetStore
-
-    files = FilesystemDatasetStore(store_root).resolve(
-        brass.DatasetRef.parse(f"test/failover_log@{version}")).files
-    blob = FilesystemDatasetStore(store_root).blob_path(files["records.txt"].blob)
-    assert Path(blob).read_text() == "only-once\n"  # the side effect happened once
+    assert _records(platform, f"test/failover_log@{version}") == "only-once\n"  # once
     # the controller replaces the killed replica
     wait_for(lambda: len(platform.live_workers("test/recorder@1.0.0")) == 2, 30,
              what="the replica to be replaced")
+
+
+def _reader_waits(fifo: Path) -> int | None:
+    """A write end of ``fifo`` once a reader has opened it (None while none has)."""
+    try:
+        return os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        if exc.errno != errno.ENXIO:  # ENXIO: no reader yet
+            raise
+        return None
+
+
+def test_worker_killed_after_its_commit_is_answered_by_another_without_a_second_commit(
+        platform, dataset, worker_writable):
+    """The first worker's side effect, its record committed to the writable dataset, is
+    done when it is killed, before it has recorded that commit or replied.
+
+    To stop it there, the blob of the head's records.txt becomes a FIFO while the call runs:
+    the worker's commit (which appends to that blob) waits reading it. Redis is then paused
+    for writes and the blob's bytes are fed through the FIFO, so the commit lands and the
+    worker waits on its next Redis write (recording the commit), where it is killed."""
+    seed = f"seed {secrets.token_hex(8)}\n"  # a blob that no other dataset shares
+    log = dataset("test/committed_log", {"records.txt": seed})
+    base = int(log.split("@")[1])
+    platform.load(Recorder, "test/recorder_committed", replicas=2)
+    service = platform.connect("brass://test/recorder_committed", data_mapping={"log": log})
+    pid_file, gate = worker_writable / "pid", worker_writable / "gate"
+    store = FilesystemDatasetStore(platform.home / "datasets")
+    blob = Path(store.blob_path(store.resolve(brass.DatasetRef.parse(log)).files[
+        "records.txt"].blob))
+    result: dict[str, object] = {}
+
+    def call() -> None:
+        result["value"] = service.append_when_opened.call("only-once", str(gate),
+                                                          str(pid_file), timeout_s=90)
+
+    caller = threading.Thread(target=call)
+    caller.start()
+    first_pid = int(wait_for(lambda: pid_file.exists() and pid_file.read_text(), 30,
+                             what="the call to start"))  # its resources are attached
+    blob_mode = blob.stat().st_mode
+    blob.unlink()
+    os.mkfifo(blob)
+    blob.chmod(0o644)
+    redis = platform.redis()
+    try:
+        gate.touch()
+        fifo = wait_for(lambda: _reader_waits(blob), 30, what="the first worker to commit")
+        redis.execute_command("CLIENT", "PAUSE", 60_000, "WRITE")  # reads go on
+        try:
+            os.set_blocking(fifo, True)
+            os.write(fifo, seed.encode())
+            os.close(fifo)
+            wait_for(lambda: _head_version(platform, "test/committed_log") == base + 1, 30,
+                     what="the first worker's commit to land")
+            os.kill(first_pid, signal.SIGKILL)
+            wait_for(lambda: _exited(first_pid), 30, what="the first worker to exit")
+            redis.ping()  # by now Redis has closed the dead worker's connections: the write
+            # it was waiting to make is dropped, not made when the pause ends
+        finally:
+            redis.execute_command("CLIENT", "UNPAUSE")
+    finally:
+        restored = blob.with_name(f".restore-{blob.name}")
+        restored.write_text(seed)
+        restored.chmod(blob_mode & 0o777)
+        os.replace(restored, blob)
+    caller.join(timeout=90)
+    assert not caller.is_alive()
+    answer = result["value"]
+    assert int(pid_file.read_text()) != first_pid  # another worker ran the call again ...
+    assert answer.values() == 1  # (it saw only the seed: the call's version is the base)
+    _assert_answered_once(platform, "test/recorder_committed@1.0.0", answer)
+    assert answer.meta["datasets"]["log"] == base + 1  # ... and found the first commit
+    assert _head_version(platform, "test/committed_log") == base + 1
+    assert _records(platform, "test/committed_log") == seed + "only-once\n"  # just once
 
 
 def test_startup_runs_once_per_read_only_mapping(platform, dataset):

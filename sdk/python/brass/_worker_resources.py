@@ -8,10 +8,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from . import _keys
+from ._references import DatasetRef
 from ._resources import DataResource, WritableResource
 
 if TYPE_CHECKING:
     from ._worker import WorkerConfig
+
+# A request's commit record while its commit is under way (then: the version it made).
+COMMIT_STARTED = b"started"
 
 
 class WorkerResources:
@@ -61,24 +65,39 @@ class WorkerResources:
         return commit
 
     def commit(self, writable: dict[str, WritableResource], rid: str) -> dict[str, int]:
-        """Commit each writable resource's changes, once per request: a request redelivered
-        after its first worker committed and died finds the commit recorded and does not
-        apply the same changes again."""
+        """Commit each writable resource's changes, once per request. A request's record says
+        its commit started, then which version it made: a request redelivered after its first
+        worker committed and died finds the version recorded, or, if that worker died between
+        the commit and recording it, finds the version by its message (which names the
+        request); either way it does not apply the same changes again."""
         committed = {}
         for name, resource in writable.items():
             if not resource.changes:
                 committed[name] = resource.version  # a checkpoint may have moved it
                 continue
             record = _keys.committed(self.config.service, rid, name)
-            earlier = self.redis.get(record)
-            if earlier is not None:
-                committed[name] = int(earlier)
-                continue
+            message = f"call {rid} of {self.config.service}"
+            if not self.redis.set(record, COMMIT_STARTED, nx=True, ex=_keys.DONE_TTL_S):
+                earlier = self.redis.get(record)
+                landed = (int(earlier) if earlier not in (None, COMMIT_STARTED)
+                          else self._landed(resource, message))
+                if landed is not None:
+                    committed[name] = landed
+                    continue
             store, _ = self._access()
             version = store.commit(resource.dataset, resource.version,
-                                   list(resource.changes.values()),
-                                   message=f"call {rid} of {self.config.service}",
+                                   list(resource.changes.values()), message=message,
                                    author=self.config.service)
             self.redis.set(record, version.version, ex=_keys.DONE_TTL_S)
             committed[name] = version.version
         return committed
+
+    def _landed(self, resource: WritableResource, message: str) -> int | None:
+        """The version that a commit with ``message`` made on top of ``resource``'s version,
+        if one did (newest first: a redelivered request comes soon after its worker died)."""
+        store, _ = self._access()
+        later = [n for n in store.versions(resource.dataset) if n > resource.version]
+        for number in reversed(later):
+            if store.resolve(DatasetRef.parse(f"{resource.dataset}@{number}")).message == message:
+                return int(number)
+        return None
