@@ -183,17 +183,24 @@ def test_the_error_counter_goes_up_once_per_failing_call_by_status(platform):
     assert after[invalid] - before.get(invalid, 0) == 2
 
 
-def test_a_calls_request_id_is_in_the_gateways_json_log(platform):
+def _echo_once(platform, service: str) -> str:
+    """Load the Echo test service as ``service``, call it once with a request id of ours,
+    and return the id."""
     from brass_test_services import Echo
 
-    from conftest import wait_for
-
-    platform.load(Echo, "test/logged")
-    rid = f"oplog-{secrets.token_hex(8)}"
+    platform.load(Echo, service)
+    rid = f"op-{secrets.token_hex(8)}"
     with platform.http() as http:
-        answer = http.post("/v1/services/test/logged/latest/echo",
+        answer = http.post(f"/v1/services/{service}/latest/echo",
                            json={"inputs": {"value": 1}}, headers={"x-request-id": rid})
     assert answer.status_code == 200, answer.text
+    return rid
+
+
+def test_a_calls_request_id_is_in_the_gateways_json_log(platform):
+    from conftest import wait_for
+
+    rid = _echo_once(platform, "test/logged")
     log = platform.home / "brass-up.log"  # start_platform's stdout and stderr of brass up
 
     def entry() -> dict | None:
@@ -219,8 +226,6 @@ def test_brass_up_prints_the_url_that_answers(platform):
 
 
 def test_brass_up_keeps_its_state_in_the_redis_of_brass_redis_url(tmp_path):
-    from brass_test_services import Echo
-
     from conftest import free_port, start_platform, stop_platform, stop_process, wait_for
 
     port = free_port()
@@ -246,12 +251,7 @@ def test_brass_up_keeps_its_state_in_the_redis_of_brass_redis_url(tmp_path):
         running = start_platform(home, {"BRASS_REDIS_URL": url}, args=("--no-bundled",))
         try:
             assert (home / "redis_url").read_text().strip() == url
-            running.load(Echo, "test/external_redis")
-            rid = f"external-{secrets.token_hex(8)}"
-            with running.http() as http:
-                answer = http.post("/v1/services/test/external_redis/latest/echo",
-                                   json={"inputs": {"value": 1}}, headers={"x-request-id": rid})
-            assert answer.status_code == 200, answer.text
+            rid = _echo_once(running, "test/external_redis")
             assert external.sismember("brass:services", "test/external_redis")
             assert external.hexists("brass:service:test/external_redis:versions", "1.0.0")
             assert external.zcard("brass:workers:test/external_redis@1.0.0") == 1
