@@ -211,9 +211,10 @@ class Worker:
                      redelivered: bool = False) -> list[_Finish]:
         """Answer a batch read from the stream. Only requests that may have been answered
         already (redelivered ones, and ids the client chose) are checked first, in one round
-        trip; the replies of quick calls are written together, and a slow call flushes what
-        is ready first, so no caller waits for another's work. Returns the answers not yet
-        written."""
+        trip; the replies of quick calls are written together: the ready ones are written as
+        soon as a call finishes more than FLUSH_AFTER_S after the first of them was ready, so
+        a reply waits for at most one other call (batches are read only while calls are
+        quick, ``_read_count``). Returns the answers not yet written."""
         self.inflight += [e[0].decode() for e in entries]
         batch = [(entry_id, {k.decode(): v for k, v in raw.items()}) for entry_id, raw in entries]
         suspects = [i for i, (_, fields) in enumerate(batch)
