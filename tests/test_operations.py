@@ -80,6 +80,19 @@ def test_cli_services_and_call(platform):
     assert json.loads(called.stdout)["outputs"]["removed"] == 1
 
 
+def test_cli_call_as_a_job_shows_its_progress_and_prints_the_outputs(platform):
+    from brass_test_services import Slow
+
+    platform.load(Slow, "test/cli_job")
+    done = _run(platform, "call", "test/cli_job", "sleep", "--job", "-i", "seconds=0.5",
+                "-i", 'pid_file=""')
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.startswith("job ")
+    assert "100%" in done.stderr and "step 10/10" in done.stderr  # the bar, at its end
+    reply = json.loads(done.stdout)
+    assert reply["outputs"]["worker_pid"].isdigit() and reply["meta"]["request_id"]
+
+
 def test_cli_reports_server_errors(platform):
     failed = _run(platform, "call", "brass/pointcloud_filter", "crop", "-i", "point_cloud=1",
                   "-i", "box_min=[0,0,0]", "-i", "box_max=[1,1,1]", "-i", "organized=false")
