@@ -4,8 +4,8 @@ Service code runs in the workers, so a worker's Redis connection is as trustwort
 least careful implementer. Each service version's workers authenticate as their own user
 (``worker:ns/name@1.2.3``), which may run only the commands the worker protocol needs, on:
 
-- the keys named by its service version: its request stream, its heartbeats, its ``done``
-  and ``committed`` markers (``_keys``);
+- the keys named by its service version: its request stream, its heartbeats, its ``done``,
+  ``committed`` and ``checkpointed`` markers (``_keys``);
 - keys named by random ids a request hands it: payloads, job records and cancel flags, and
   the reply streams it answers on (gateways' and callers').
 
@@ -67,7 +67,7 @@ def worker_key_patterns(service_version: str) -> list[str]:
         raise ValueError(f"service version {service_version!r}: expected 'ns/name@1.2.3'")
     return [_keys.stream(service_version), _keys.workers(service_version),
             _keys.done(service_version, "*"), _keys.committed(service_version, "*", "*"),
-            _keys.replies("*"), _keys.payload("*"), _keys.job("*"), _keys.cancel("*")]
+            _keys.checkpointed(service_version, "*", "*"), _keys.replies("*"), _keys.payload("*"), _keys.job("*"), _keys.cancel("*")]
 
 
 def with_credentials(url: str, username: str | None, password: str) -> str:

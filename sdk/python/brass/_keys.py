@@ -51,6 +51,12 @@ def done(service_version: str, request_id: str) -> str:
     return f"{PREFIX}done:{service_version}:{request_id}"
 
 
+def checkpointed(service_version: str, request_id: str, resource: str) -> str:
+    """The dataset version of a request's writable resource's last checkpoint (as long as
+    the ``done`` marker), where the request goes on from if it is redelivered."""
+    return f"{PREFIX}checkpointed:{service_version}:{request_id}:{resource}"
+
+
 def committed(service_version: str, request_id: str, resource: str) -> str:
     """The dataset version a request's writable resource committed (kept as long as the
     ``done`` marker), so a redelivered request does not commit its changes twice."""

@@ -320,7 +320,7 @@ class Worker:
         inputs = read_inputs(spec, self._resolve_references(raw_inputs))
         raw_mapping = fields.get(_keys.F_MAPPING, b"{}") or b"{}"
         mapping = json.loads(raw_mapping) if raw_mapping != b"{}" else {}
-        readonly, writable = self.resources.attach(mapping)
+        readonly, writable = self.resources.attach(mapping, rid)
         instance = self.pool.get(readonly)
         context = CallContext(rid, method, on_progress=self._progress_reporter(job_key),
                               check_cancelled=(lambda: bool(self.redis.exists(

@@ -33,34 +33,58 @@ class WorkerResources:
                 store.blobs, self.config.cache_dir or self.config.home / "cache" / "datasets"))
         return self._datasets
 
-    def attach(self, mapping: dict[str, Any]) -> tuple[dict[str, DataResource],
-                                                        dict[str, WritableResource]]:
+    def attach(self, mapping: dict[str, Any], rid: str) -> tuple[dict[str, DataResource],
+                                                                  dict[str, WritableResource]]:
+        """The resources of a call's mapping. A writable one that the request checkpointed
+        before (its worker died, and the request was redelivered) is attached at its last
+        checkpoint, so the call goes on from there."""
         readonly: dict[str, DataResource] = {}
         writable: dict[str, WritableResource] = {}
         if not mapping:
             return readonly, writable
-        from brass._references import DatasetRef
-
         store, materializer = self._access()
         for name, target in mapping.items():
             version = store.resolve(DatasetRef.parse(f"{target['dataset']}@{target['version']}"))
-            root = materializer.materialize(version)
             if target.get("writable"):
+                resumed = self._checkpoint_of(rid, name, version.qualified_name,
+                                              version.version)
+                if resumed is not None:
+                    version = store.resolve(DatasetRef.parse(
+                        f"{version.qualified_name}@{resumed}"))
                 resource = WritableResource(name, str(version.qualified_name),
-                                            version.version, root, writable=True)
-                resource.committer = self._committer(resource)
+                                            version.version, materializer.materialize(version),
+                                            writable=True)
+                resource.committer = self._committer(resource, rid)
                 writable[name] = resource
             else:
                 readonly[name] = DataResource(name, version.qualified_name, version.version,
-                                              root)
+                                              materializer.materialize(version))
         return readonly, writable
 
-    def _committer(self, resource: WritableResource) -> Any:
+    def _checkpoint_of(self, rid: str, name: str, dataset: str, base: int) -> int | None:
+        """The version of the request's last checkpoint of resource ``name``, if it made
+        one: recorded, or, if its worker died between the checkpoint and recording it, found
+        by the checkpoint's message."""
+        record = self.redis.get(_keys.checkpointed(self.config.service, rid, name))
+        if record is None:
+            return None
+        if record != COMMIT_STARTED:
+            return int(record)
+        return self._landed(dataset, base, self._checkpoint_message(rid))
+
+    def _checkpoint_message(self, rid: str) -> str:
+        return f"checkpoint of call {rid} of {self.config.service}"
+
+    def _committer(self, resource: WritableResource, rid: str) -> Any:
+        record = _keys.checkpointed(self.config.service, rid, resource.name)
+
         def commit(changes: list[Any]) -> tuple[int, Path]:
             store, materializer = self._access()
+            self.redis.set(record, COMMIT_STARTED, ex=_keys.DONE_TTL_S)
             version = store.commit(resource.dataset, resource.version, changes,
-                                   message=f"checkpoint of {self.config.service}",
+                                   message=self._checkpoint_message(rid),
                                    author=self.config.service)
+            self.redis.set(record, version.version, ex=_keys.DONE_TTL_S)
             return version.version, materializer.materialize(version)
         return commit
 
@@ -80,7 +104,7 @@ class WorkerResources:
             if not self.redis.set(record, COMMIT_STARTED, nx=True, ex=_keys.DONE_TTL_S):
                 earlier = self.redis.get(record)
                 landed = (int(earlier) if earlier not in (None, COMMIT_STARTED)
-                          else self._landed(resource, message))
+                          else self._landed(resource.dataset, resource.version, message))
                 if landed is not None:
                     committed[name] = landed
                     continue
@@ -92,12 +116,12 @@ class WorkerResources:
             committed[name] = version.version
         return committed
 
-    def _landed(self, resource: WritableResource, message: str) -> int | None:
-        """The version that a commit with ``message`` made on top of ``resource``'s version,
-        if one did (newest first: a redelivered request comes soon after its worker died)."""
+    def _landed(self, dataset: str, base: int, message: str) -> int | None:
+        """The newest version after ``base`` that a commit with ``message`` made, if one did
+        (a redelivered request comes soon after its worker died)."""
         store, _ = self._access()
-        later = [n for n in store.versions(resource.dataset) if n > resource.version]
+        later = [n for n in store.versions(dataset) if n > base]
         for number in reversed(later):
-            if store.resolve(DatasetRef.parse(f"{resource.dataset}@{number}")).message == message:
+            if store.resolve(DatasetRef.parse(f"{dataset}@{number}")).message == message:
                 return int(number)
         return None
