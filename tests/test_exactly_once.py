@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from brass import DatasetRef, _keys
 from brass._worker import Worker, WorkerConfig
 from brass._worker_resources import COMMIT_STARTED
@@ -51,16 +53,17 @@ def test_a_redelivered_request_commits_once(redis_server, tmp_path):
 
 def _checkpoint_then_die(worker: Worker, mapping, rid: str) -> int:
     """The first delivery: one step written and checkpointed, then the worker is gone."""
-    _, writable = worker.resources.attach(mapping, rid)
+    _, writable = worker.resources.attach(mapping, rid, resume=False)
     with writable["log"].open("records.txt", "a") as f:
         f.write("step 1\n")
     return writable["log"].checkpoint()
 
 
-def _go_on(worker: Worker, mapping, rid: str) -> tuple[int, dict[str, int]]:
+def _go_on(worker: Worker, mapping, rid: str, resume: bool = True
+           ) -> tuple[int, dict[str, int]]:
     """The redelivery: the steps the resource does not hold yet, then the commit; returns
     the version it was attached at and what it committed."""
-    _, writable = worker.resources.attach(mapping, rid)
+    _, writable = worker.resources.attach(mapping, rid, resume)
     log = writable["log"]
     with log.open("records.txt", "r") as f:
         done = f.read().splitlines()
@@ -82,12 +85,21 @@ def test_a_redelivered_request_goes_on_from_its_last_checkpoint(redis_server, tm
     assert _records(store) == "step 1\nstep 2\n"
 
 
-def test_a_checkpoint_its_worker_died_before_recording_is_found_by_its_message(
-        redis_server, tmp_path):
+@pytest.mark.parametrize("record", [
+    COMMIT_STARTED,  # its worker died between the checkpoint's commit and recording it
+    None,  # the record expired (kept an hour) in a long call
+    "started on top",  # a second checkpoint had started on top of it and never landed
+])
+def test_a_checkpoint_whose_record_does_not_name_it_is_found_by_its_message(
+        redis_server, tmp_path, record):
     store, _, config, mapping = _setup(redis_server, tmp_path)
     checkpoint = _checkpoint_then_die(Worker(config, redis=redis_server), mapping, "request-3")
-    # as if the worker had died between the checkpoint's commit and recording it
-    redis_server.set(_keys.checkpointed(SERVICE, "request-3", "log"), COMMIT_STARTED)
+    key = _keys.checkpointed(SERVICE, "request-3", "log")
+    if record is None:
+        redis_server.delete(key)
+    else:
+        redis_server.set(key, COMMIT_STARTED + b":%d" % checkpoint
+                         if record == "started on top" else record)
 
     attached, _ = _go_on(Worker(config, redis=redis_server), mapping, "request-3")
 
@@ -103,3 +115,14 @@ def test_another_requests_checkpoint_is_not_gone_on_from(redis_server, tmp_path)
     attached, _ = _go_on(Worker(config, redis=redis_server), mapping, "request-5")
 
     assert attached == base.version  # request-4's checkpoint is not request-5's
+
+
+def test_a_first_delivery_starts_from_its_mapping(redis_server, tmp_path):
+    _, base, config, mapping = _setup(redis_server, tmp_path)
+    _checkpoint_then_die(Worker(config, redis=redis_server), mapping, "request-7")
+
+    attached, _ = _go_on(Worker(config, redis=redis_server), mapping, "request-7",
+                         resume=False)
+
+    assert attached == base.version  # only a call that may have run before goes on
+

@@ -87,7 +87,7 @@ def test_cli_call_as_a_job_shows_its_progress_and_prints_the_outputs(platform):
     done = _run(platform, "call", "test/cli_job", "sleep", "--job", "-i", "seconds=0.5",
                 "-i", 'pid_file=""')
     assert done.returncode == 0, done.stderr
-    assert done.stderr.startswith("job ")
+    assert re.search(r"^job \S+$", done.stderr, re.MULTILINE)
     assert "100%" in done.stderr and "step 10/10" in done.stderr  # the bar, at its end
     reply = json.loads(done.stdout)
     assert reply["outputs"]["worker_pid"].isdigit() and reply["meta"]["request_id"]
@@ -217,9 +217,12 @@ def test_a_calls_request_id_is_in_the_gateways_json_log(platform):
     log = platform.home / "brass-up.log"  # start_platform's stdout and stderr of brass up
 
     def entry() -> dict | None:
-        for line in log.read_text(errors="replace").splitlines():
-            if rid in line:
-                return json.loads(line)
+        for line in log.read_text(errors="replace").splitlines(keepends=True):
+            if rid in line and line.endswith("\n"):  # a whole line, written
+                with contextlib.suppress(ValueError):  # other lines may name it too
+                    entry = json.loads(line)
+                    if entry.get("logger") == "brass.gateway.access":
+                        return entry
         return None
 
     logged = wait_for(entry, 30, what=f"request {rid} in {log}")

@@ -67,7 +67,8 @@ def worker_key_patterns(service_version: str) -> list[str]:
         raise ValueError(f"service version {service_version!r}: expected 'ns/name@1.2.3'")
     return [_keys.stream(service_version), _keys.workers(service_version),
             _keys.done(service_version, "*"), _keys.committed(service_version, "*", "*"),
-            _keys.checkpointed(service_version, "*", "*"), _keys.replies("*"), _keys.payload("*"), _keys.job("*"), _keys.cancel("*")]
+            _keys.checkpointed(service_version, "*", "*"),
+            _keys.replies("*"), _keys.payload("*"), _keys.job("*"), _keys.cancel("*")]
 
 
 def with_credentials(url: str, username: str | None, password: str) -> str:

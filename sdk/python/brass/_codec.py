@@ -196,7 +196,8 @@ def encode_verbose(tree: Any) -> bytes:
 
 def encode_verbose_parts(tree: Any) -> list[bytes]:
     """The verbose encoding as a list of buffers: the JSON of the tree with each array's and
-    bytes value's base64 text as a part of its own, never copied into a Python string."""
+    bytes value's base64 text as a part of its own, not copied into a Python string (but
+    for the rare tree with a string that holds the marker: that one is encoded whole)."""
     blobs: list[bytes] = []
     marker = secrets.token_hex(12)  # stands for a blob in the JSON text
 

@@ -52,8 +52,8 @@ def done(service_version: str, request_id: str) -> str:
 
 
 def checkpointed(service_version: str, request_id: str, resource: str) -> str:
-    """The dataset version of a request's writable resource's last checkpoint (as long as
-    the ``done`` marker), where the request goes on from if it is redelivered."""
+    """The dataset version of a request's writable resource's last checkpoint (kept an hour
+    after it), where the request goes on from if it runs again."""
     return f"{PREFIX}checkpointed:{service_version}:{request_id}:{resource}"
 
 

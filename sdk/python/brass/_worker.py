@@ -213,8 +213,9 @@ class Worker:
         already (redelivered ones, and ids the client chose) are checked first, in one round
         trip; the replies of quick calls are written together: the ready ones are written as
         soon as a call finishes more than FLUSH_AFTER_S after the first of them was ready, so
-        a reply waits for at most one other call (batches are read only while calls are
-        quick, ``_read_count``). Returns the answers not yet written."""
+        a reply waits FLUSH_AFTER_S and at most the one call that ends after that (batches
+        are read only while calls are quick, ``_read_count``). Returns the answers not yet
+        written."""
         self.inflight += [e[0].decode() for e in entries]
         batch = [(entry_id, {k.decode(): v for k, v in raw.items()}) for entry_id, raw in entries]
         suspects = [i for i, (_, fields) in enumerate(batch)
@@ -237,7 +238,9 @@ class Worker:
             if redelivered:  # another worker may answer it too: only the script decides
                 fields.pop(_keys.F_REPLY_SOCKET, None)
             started = time.monotonic()
-            ready.append(self._answer(entry_id, fields))
+            # a call that may have run before goes on from its checkpoints, if it made any
+            resume = redelivered or fields.get(_keys.F_MAY_REPEAT) == b"1"
+            ready.append(self._answer(entry_id, fields, resume))
             finished = time.monotonic()
             self.call_time_ema_s += 0.2 * (finished - started - self.call_time_ema_s)
             first_ready = first_ready or finished
@@ -264,14 +267,15 @@ class Worker:
         log.info("request %s was answered already: replying %s again", rid, status)
         return self._prepare_finish(entry_id, rid, fields, "", status, tree, replay=True)
 
-    def _answer(self, entry_id: bytes, fields: dict[str, bytes]) -> _Finish:
+    def _answer(self, entry_id: bytes, fields: dict[str, bytes],
+                resume: bool = False) -> _Finish:
         rid = fields[_keys.F_ID].decode()
         job_key = _keys.job(rid) if fields.get(_keys.F_JOB) == b"1" else ""
-        status, tree = self._execute(rid, fields, job_key)
+        status, tree = self._execute(rid, fields, job_key, resume)
         return self._prepare_finish(entry_id, rid, fields, job_key, status, tree)
 
-    def _execute(self, rid: str, fields: dict[str, bytes],
-                 job_key: str) -> tuple[int, dict[str, Any]]:
+    def _execute(self, rid: str, fields: dict[str, bytes], job_key: str,
+                 resume: bool = False) -> tuple[int, dict[str, Any]]:
         started = time.time()
         method = fields[_keys.F_METHOD].decode()
         try:
@@ -284,7 +288,7 @@ class Worker:
             if job_key:
                 self.redis.hset(job_key, mapping={"state": "running", "worker":
                                                   self.config.worker_id})
-            outputs, used = self._run_method(rid, method, fields, job_key)
+            outputs, used = self._run_method(rid, method, fields, job_key, resume)
             meta = {"request_id": rid, "worker": self.config.worker_id,
                     "service": self.config.service, "method": method, "datasets": used,
                     "duration_ms": round((time.time() - started) * 1000, 3)}
@@ -307,8 +311,8 @@ class Worker:
                             error_id=error_id)
         return 500, {"error": err.to_wire()}
 
-    def _run_method(self, rid: str, method: str, fields: dict[str, bytes],
-                    job_key: str) -> tuple[dict[str, Any], dict[str, int]]:
+    def _run_method(self, rid: str, method: str, fields: dict[str, bytes], job_key: str,
+                    resume: bool = False) -> tuple[dict[str, Any], dict[str, int]]:
         spec = self.specs.get(method)
         if spec is None:
             raise NotFound(f"{self.config.service} has no method {method!r}; methods: "
@@ -320,7 +324,7 @@ class Worker:
         inputs = read_inputs(spec, self._resolve_references(raw_inputs))
         raw_mapping = fields.get(_keys.F_MAPPING, b"{}") or b"{}"
         mapping = json.loads(raw_mapping) if raw_mapping != b"{}" else {}
-        readonly, writable = self.resources.attach(mapping, rid)
+        readonly, writable = self.resources.attach(mapping, rid, resume)
         instance = self.pool.get(readonly)
         context = CallContext(rid, method, on_progress=self._progress_reporter(job_key),
                               check_cancelled=(lambda: bool(self.redis.exists(

@@ -4,17 +4,19 @@ per request."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from . import _keys
 from ._references import DatasetRef
-from ._resources import DataResource, WritableResource
+from ._resources import Change, DataResource, WritableResource
 
 if TYPE_CHECKING:
     from ._worker import WorkerConfig
 
-# A request's commit record while its commit is under way (then: the version it made).
+# A request's commit (or checkpoint) record while the commit is under way, followed by
+# ":<the dataset's head then>"; once it is made, the record is the version it made.
 COMMIT_STARTED = b"started"
 
 
@@ -33,11 +35,11 @@ class WorkerResources:
                 store.blobs, self.config.cache_dir or self.config.home / "cache" / "datasets"))
         return self._datasets
 
-    def attach(self, mapping: dict[str, Any], rid: str) -> tuple[dict[str, DataResource],
-                                                                  dict[str, WritableResource]]:
-        """The resources of a call's mapping. A writable one that the request checkpointed
-        before (its worker died, and the request was redelivered) is attached at its last
-        checkpoint, so the call goes on from there."""
+    def attach(self, mapping: dict[str, Any], rid: str, resume: bool = False
+               ) -> tuple[dict[str, DataResource], dict[str, WritableResource]]:
+        """The resources of a call's mapping. With ``resume`` (the request may have run
+        before: redelivered, or sent again with its id), a writable one that the request
+        checkpointed is attached at its last checkpoint, so the call goes on from there."""
         readonly: dict[str, DataResource] = {}
         writable: dict[str, WritableResource] = {}
         if not mapping:
@@ -47,7 +49,7 @@ class WorkerResources:
             version = store.resolve(DatasetRef.parse(f"{target['dataset']}@{target['version']}"))
             if target.get("writable"):
                 resumed = self._checkpoint_of(rid, name, version.qualified_name,
-                                              version.version)
+                                              version.version) if resume else None
                 if resumed is not None:
                     version = store.resolve(DatasetRef.parse(
                         f"{version.qualified_name}@{resumed}"))
@@ -62,25 +64,34 @@ class WorkerResources:
         return readonly, writable
 
     def _checkpoint_of(self, rid: str, name: str, dataset: str, base: int) -> int | None:
-        """The version of the request's last checkpoint of resource ``name``, if it made
-        one: recorded, or, if its worker died between the checkpoint and recording it, found
-        by the checkpoint's message."""
+        """The version of the request's last checkpoint of resource ``name`` on top of
+        ``base``, if it made one: recorded, or found by its message (its worker died
+        before recording it, or the record, kept an hour, expired in a long call)."""
         record = self.redis.get(_keys.checkpointed(self.config.service, rid, name))
-        if record is None:
-            return None
-        if record != COMMIT_STARTED:
-            return int(record)
-        return self._landed(dataset, base, self._checkpoint_message(rid))
+        message = self._checkpoint_message(rid)
+        found = self._recorded(record, dataset, base, message)
+        # none after the head of a checkpoint under way: an earlier one may have landed
+        return found if found is not None else self._landed(dataset, base, message)
 
     def _checkpoint_message(self, rid: str) -> str:
         return f"checkpoint of call {rid} of {self.config.service}"
 
-    def _committer(self, resource: WritableResource, rid: str) -> Any:
+    def _commit_message(self, rid: str) -> str:
+        return f"call {rid} of {self.config.service}"
+
+    def _started(self, dataset: str) -> bytes:
+        """The record of a commit under way on ``dataset``: what it made is after the head
+        it names."""
+        store, _ = self._access()
+        return COMMIT_STARTED + b":%d" % max(store.versions(dataset), default=0)
+
+    def _committer(self, resource: WritableResource,
+                   rid: str) -> Callable[[list[Change]], tuple[int, Path]]:
         record = _keys.checkpointed(self.config.service, rid, resource.name)
 
-        def commit(changes: list[Any]) -> tuple[int, Path]:
+        def commit(changes: list[Change]) -> tuple[int, Path]:
             store, materializer = self._access()
-            self.redis.set(record, COMMIT_STARTED, ex=_keys.DONE_TTL_S)
+            self.redis.set(record, self._started(resource.dataset), ex=_keys.DONE_TTL_S)
             version = store.commit(resource.dataset, resource.version, changes,
                                    message=self._checkpoint_message(rid),
                                    author=self.config.service)
@@ -100,14 +111,15 @@ class WorkerResources:
                 committed[name] = resource.version  # a checkpoint may have moved it
                 continue
             record = _keys.committed(self.config.service, rid, name)
-            message = f"call {rid} of {self.config.service}"
-            if not self.redis.set(record, COMMIT_STARTED, nx=True, ex=_keys.DONE_TTL_S):
-                earlier = self.redis.get(record)
-                landed = (int(earlier) if earlier not in (None, COMMIT_STARTED)
-                          else self._landed(resource.dataset, resource.version, message))
+            message = self._commit_message(rid)
+            started = self._started(resource.dataset)
+            if not self.redis.set(record, started, nx=True, ex=_keys.DONE_TTL_S):
+                landed = self._recorded(self.redis.get(record), resource.dataset,
+                                        resource.version, message)
                 if landed is not None:
                     committed[name] = landed
                     continue
+                self.redis.set(record, started, ex=_keys.DONE_TTL_S)
             store, _ = self._access()
             version = store.commit(resource.dataset, resource.version,
                                    list(resource.changes.values()), message=message,
@@ -116,11 +128,23 @@ class WorkerResources:
             committed[name] = version.version
         return committed
 
-    def _landed(self, dataset: str, base: int, message: str) -> int | None:
-        """The newest version after ``base`` that a commit with ``message`` made, if one did
-        (a redelivered request comes soon after its worker died)."""
+    def _recorded(self, record: bytes | None, dataset: str, base: int,
+                  message: str) -> int | None:
+        """The version a commit record names: the one it made or, for a commit that was
+        under way (its worker may have died between committing and recording), the one
+        with ``message`` after the head the record names; None if none landed."""
+        if record is None:
+            return None
+        if not record.startswith(COMMIT_STARTED):
+            return int(record)
+        head = record.partition(b":")[2]
+        return self._landed(dataset, max(base, int(head)) if head else base, message)
+
+    def _landed(self, dataset: str, after: int, message: str) -> int | None:
+        """The newest version after ``after`` that a commit with ``message`` made, if one
+        did (a redelivered request comes soon after its worker died)."""
         store, _ = self._access()
-        later = [n for n in store.versions(dataset) if n > base]
+        later = [n for n in store.versions(dataset) if n > after]
         for number in reversed(later):
             if store.resolve(DatasetRef.parse(f"{dataset}@{number}")).message == message:
                 return int(number)
