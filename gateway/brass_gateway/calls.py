@@ -254,20 +254,19 @@ async def handle_call(state: GatewayState, request: Request, ns: str, name: str,
                       version: str, method: str) -> Response:
     started = time.perf_counter()
     rid, chosen = _new_id(), False
-    labels = (f"{ns}/{name}", version, method)
     status = 500
     try:
         rid, chosen = request_id(request)
         response = await _call(state, request, rid, chosen, ns, name, version, method)
         status = response.status_code
-        labels = (f"{ns}/{name}", response.headers.get("x-brass-version", version), method)
         return response
     except Exception as exc:
         status = getattr(exc, "status", 500)
-        labels = (labels[0], request.scope.get("brass.version", version), method)
         raise
     finally:
         elapsed = time.perf_counter() - started
+        # the version resolved (``_call``), or, failed before that, the URL's
+        labels = (f"{ns}/{name}", request.scope.get("brass.version", version), method)
         state.metrics.observe(*labels, status, elapsed)
         state.access_log.write(request_id=rid, service=labels[0], version=labels[1],
                                method=method, status=status,
@@ -283,7 +282,7 @@ async def _call(state: GatewayState, request: Request, rid: str, chosen_id: bool
     assert identity is not None and state.limits is not None
     state.limits.take(identity.name, exempt=identity.is_admin)
     manifest = await state.catalog.resolve(ref, identity)  # private ones of others: 404
-    request.scope["brass.version"] = manifest.version  # errors from here on count under it
+    request.scope["brass.version"] = manifest.version  # metrics and logs count under it
     spec = find_method(manifest, method)
     mode = request.query_params.get("mode", "sync") if request.scope["query_string"] else "sync"
     if mode not in ("sync", "job"):

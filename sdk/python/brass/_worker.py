@@ -218,8 +218,10 @@ class Worker:
         written."""
         self.inflight += [e[0].decode() for e in entries]
         batch = [(entry_id, {k.decode(): v for k, v in raw.items()}) for entry_id, raw in entries]
-        suspects = [i for i, (_, fields) in enumerate(batch)
-                    if redelivered or fields.get(_keys.F_MAY_REPEAT) == b"1"]
+        # requests that may have run before: redelivered ones, and ids the client chose
+        may_have_run = [redelivered or fields.get(_keys.F_MAY_REPEAT) == b"1"
+                        for _, fields in batch]
+        suspects = [i for i, suspect in enumerate(may_have_run) if suspect]
         already_done: list[bytes | None] = [None] * len(batch)  # their done markers
         if suspects:
             pipe = self.redis.pipeline(transaction=False)
@@ -229,7 +231,7 @@ class Worker:
                 already_done[i] = marker
         ready: list[_Finish] = []
         first_ready = 0.0
-        for (entry_id, fields), done in zip(batch, already_done):
+        for (entry_id, fields), done, resume in zip(batch, already_done, may_have_run):
             if self.stopping.is_set():
                 break  # left pending: another worker claims it
             if done is not None:  # answered already
@@ -239,7 +241,6 @@ class Worker:
                 fields.pop(_keys.F_REPLY_SOCKET, None)
             started = time.monotonic()
             # a call that may have run before goes on from its checkpoints, if it made any
-            resume = redelivered or fields.get(_keys.F_MAY_REPEAT) == b"1"
             ready.append(self._answer(entry_id, fields, resume))
             finished = time.monotonic()
             self.call_time_ema_s += 0.2 * (finished - started - self.call_time_ema_s)
