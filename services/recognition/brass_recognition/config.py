@@ -71,6 +71,11 @@ class DetectionConfig:
     # mostly hidden behind others (130-149 px seen) were never scored
     min_cluster_points: int = 50
     mask_border_px: int = 15
+    # a query window counts as textured at this share of the models' sift_min_contrast: a
+    # scene lit more dimly than the training views (the benchmark's gain 0.7 and ambient
+    # 0.2) left an untextured cup 17 textured queries of ~500 at the full threshold, and
+    # with them no SIFT correspondences; at half it kept 138 correspondences
+    query_contrast_share: float = 0.5
     knn: int = 24                     # descriptor neighbours over the whole library
     max_match_distance: float = 0.7   # SIFT correspondences further apart are not used
     max_candidates: int = 12          # objects that get RANSAC, by correspondence count

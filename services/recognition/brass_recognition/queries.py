@@ -74,7 +74,7 @@ def cluster_queries(rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray, fx: floa
     else:
         rows, cols = _grid(local_mask, config.pixels(config.query_stride_px, width), grid_offset)
     desc, energy = sift.describe(rows, cols, cell_pixels(points[rows, cols, 2], fx, features))
-    textured = energy >= features.sift_min_contrast
+    textured = energy >= features.sift_min_contrast * config.query_contrast_share
     sift_set = QuerySet(points[rows[textured], cols[textured]].astype(np.float64),
                         desc[textured])
     start = times.add("Feature extraction, SIFT", start)

@@ -6,6 +6,7 @@ lookalike reported as a second copy."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from brass_recognition.blending import ClusterEvidence
 from brass_recognition.config import DetectionConfig, FeatureConfig
@@ -96,6 +97,28 @@ def test_a_small_object_gets_enough_dense_queries_for_ransac():
     mask[200:224, 300:324] = True            # a 4.5 cm lemon seen from 1 m
     queries = cluster_queries(rgb, xyz, mask, F, FeatureConfig(), DetectionConfig())
     assert len(queries.sift) >= 50           # the old 5 px grid gave 25
+
+
+def test_a_dimly_lit_surface_keeps_its_sift_queries():
+    # a faint texture (an untextured cup's shading) that passes the models' contrast in
+    # the training light, seen at 0.6 of that light
+    rng = np.random.default_rng(0)
+    noise = cv2.GaussianBlur(rng.normal(0.0, 1.0, (H, W)).astype(np.float32), (0, 0), 2.0)
+    noise /= noise.std()
+    xyz = organized(np.full((H, W), 1.0))
+    mask = np.zeros((H, W), bool)
+    mask[180:300, 260:380] = True
+
+    def sift_queries(gain: float, config: DetectionConfig) -> int:
+        grey = np.clip((120.0 + 20.0 * noise) * gain, 0, 255)
+        rgb = np.repeat(grey[:, :, None], 3, axis=2).astype(np.uint8)
+        return len(cluster_queries(rgb, xyz, mask, F, FeatureConfig(), config).sift)
+
+    full_share = DetectionConfig(query_contrast_share=1.0)
+    lit = sift_queries(1.0, full_share)
+    assert lit > 1000
+    assert sift_queries(0.6, full_share) < 0.1 * lit     # the models' own threshold drops it
+    assert sift_queries(0.6, DetectionConfig()) >= 0.9 * lit
 
 
 def test_a_library_object_is_reported_once_per_scene():
