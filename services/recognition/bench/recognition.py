@@ -178,8 +178,9 @@ def run_json(run: MethodRun) -> dict[str, Any]:
     loso = run.loso_summary
     return {"method": run.method, "split": run.split, **asdict(run.summary),
             "median_s_per_scene": float(np.median(run.seconds)) if run.seconds else None,
-            "threshold": {"parameter": run.sweep.parameter, "fixed": run.sweep.fixed,
-                          "values": list(run.sweep.values)},
+            "threshold": {"parameters": list(run.sweep.parameters),
+                          "fixed": list(run.sweep.fixed),
+                          "values": [list(v) for v in run.sweep.values]},
             "loso": None if loso is None else {**asdict(loso),
                                                "chosen_per_scene": run.loso_values},
             "mean_step_s_per_scene": run.mean_steps(), "errors": run.errors}

@@ -22,8 +22,9 @@ from brass_recognition import DetectionConfig, ModelLibrary, Recognizer, StepTim
 from brass_recognition.baseline_fpfh import BaselineConfig, FpfhBaseline
 from brass_recognition.blending import WITH_META, WITHOUT_META
 from brass_recognition.geometry import Plane
-from brass_recognition.recognizer import ClusterScores
+from brass_recognition.recognizer import ClusterScores, SceneArrays
 from brass_recognition.scenes import TrainingView
+from brass_recognition.segmentation import Table
 from brass_recognition.views import Camera
 
 from brass import PointCloud
@@ -36,20 +37,39 @@ FITNESSES = (0.0, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8)
 # the blending threshold's grid, in steps of the trained threshold's size around it: the
 # grid comes from training alone, so no scene's detections shape it
 BLEND_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
+# the colour ratio swept with it; 0 switches the check off
+BLEND_COLOUR_RATIOS = (0.0, 0.4, 0.5, 0.6, 0.7)
 
 
 @dataclass(frozen=True)
 class ThresholdSweep:
-    """The threshold a method is swept over: its name, the values (ascending) and the value
-    of the fixed-threshold run."""
+    """The thresholds a method is swept over: their names, the settings (one value per
+    name; ascending, the last name varying fastest) and the setting of the fixed run."""
 
-    parameter: str
-    values: tuple[float, ...]
-    fixed: float
+    parameters: tuple[str, ...]
+    values: tuple[tuple[float, ...], ...]
+    fixed: tuple[float, ...]
 
     @classmethod
     def around(cls, parameter: str, grid: tuple[float, ...], fixed: float) -> ThresholdSweep:
-        return cls(parameter, tuple(sorted({*grid, fixed})), fixed)
+        return cls((parameter,), tuple((v,) for v in sorted({*grid, fixed})), (fixed,))
+
+    @classmethod
+    def product(cls, first: ThresholdSweep, second: ThresholdSweep) -> ThresholdSweep:
+        """Every setting of ``first`` with every setting of ``second``."""
+        return cls(first.parameters + second.parameters,
+                   tuple(a + b for a in first.values for b in second.values),
+                   first.fixed + second.fixed)
+
+    @property
+    def parameter(self) -> str:
+        return ", ".join(self.parameters)
+
+    def describe(self, setting: tuple[float, ...]) -> str:
+        return ", ".join(f"{v:.3g}" for v in setting)
+
+    def settings(self, setting: tuple[float, ...]) -> dict[str, float]:
+        return dict(zip(self.parameters, setting, strict=True))
 
 
 class BaselineMethod:
@@ -74,8 +94,8 @@ class BaselineMethod:
     def sweep(self, cloud: PointCloud) -> list[Found]:
         return [self._at(value) for value in self.sweep_spec.values]
 
-    def _at(self, fitness: float) -> Found:
-        return [(d.label, d.pose) for d in self._last if d.score >= fitness]
+    def _at(self, setting: tuple[float, ...]) -> Found:
+        return [(d.label, d.pose) for d in self._last if d.score >= setting[0]]
 
 
 class _RememberingRecognizer(Recognizer):
@@ -83,9 +103,14 @@ class _RememberingRecognizer(Recognizer):
     recognizers of one sweep, emptied per scene) before they are computed."""
 
     def __init__(self, library: ModelLibrary, config: DetectionConfig,
-                 memo: dict[tuple[Any, ...], ClusterScores]) -> None:
+                 memo: dict[Any, Any]) -> None:
         super().__init__(library, config=config)
         self.memo = memo
+
+    def segment(self, scene: SceneArrays) -> tuple[Table, list[np.ndarray]]:
+        if "segments" not in self.memo:
+            self.memo["segments"] = super().segment(scene)
+        return self.memo["segments"]  # type: ignore[return-value]
 
     def score_cluster(self, rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray,
                       camera: Camera, exclude: frozenset[int] = frozenset(),
@@ -108,8 +133,11 @@ def recognizer_sweep(library: ModelLibrary, config: DetectionConfig) -> Threshol
         trained = library.blending.thresholds[key]
         fixed = trained if config.blend_threshold is None else config.blend_threshold
         size = max(abs(trained), 0.1)
-        return ThresholdSweep.around("blend_threshold",
-                                     tuple(trained + size * s for s in BLEND_STEPS), fixed)
+        # the source's two thresholds, chosen together: blending and the colour ratio
+        return ThresholdSweep.product(
+            ThresholdSweep.around("blend_threshold",
+                                  tuple(trained + size * s for s in BLEND_STEPS), fixed),
+            ThresholdSweep.around("ratio_color", BLEND_COLOUR_RATIOS, config.ratio_color))
     if config.verification:
         return ThresholdSweep.around("ratio_color", COLOUR_RATIOS, config.ratio_color)
     return ThresholdSweep.around("ratio_nn", NN_RATIOS, config.ratio_nn)
@@ -122,15 +150,15 @@ class RecognizerMethod:
     def __init__(self, name: str, library: ModelLibrary, config: DetectionConfig) -> None:
         self.name = name
         self.sweep_spec = recognizer_sweep(library, config)
-        self.memo: dict[tuple[Any, ...], ClusterScores] = {}
+        self.memo: dict[Any, Any] = {}
         self.fixed = _RememberingRecognizer(library, self._at(config, self.sweep_spec.fixed),
                                             self.memo)
         self.swept = [_RememberingRecognizer(library, self._at(config, value), self.memo)
                       for value in self.sweep_spec.values]
         self.steps: dict[str, float] | None = None
 
-    def _at(self, config: DetectionConfig, value: float) -> DetectionConfig:
-        return replace(config, **{self.sweep_spec.parameter: value})
+    def _at(self, config: DetectionConfig, setting: tuple[float, ...]) -> DetectionConfig:
+        return replace(config, **self.sweep_spec.settings(setting))  # type: ignore[arg-type]
 
     def detect(self, cloud: PointCloud) -> Found:
         self.memo.clear()

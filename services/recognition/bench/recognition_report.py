@@ -40,8 +40,11 @@ def _chosen(run: MethodRun) -> str:
     values = run.loso_values
     if not values:
         return "-"
-    low, high = min(values), max(values)
-    return f"{low:.3g}" if low == high else f"{low:.3g}..{high:.3g}"
+    ranges = []
+    for column in zip(*values, strict=True):
+        low, high = min(column), max(column)
+        ranges.append(f"{low:.3g}" if low == high else f"{low:.3g}..{high:.3g}")
+    return ", ".join(ranges)
 
 
 def results_table(title: str, source_key: str, runs: list[MethodRun]) -> str:
@@ -52,10 +55,10 @@ def results_table(title: str, source_key: str, runs: list[MethodRun]) -> str:
     for name, (p, r, f) in SOURCE_TABLES[source_key]:
         lines.append(f"{'source: ' + name:36s} {p:9.4f} {r:7.4f} {f:7.4f}")
     for run in runs:
-        s = run.summary
+        s, fixed = run.summary, run.sweep.describe(run.sweep.fixed)
         lines.append(f"{'ours: ' + run.method:36s} {s.precision:9.4f} {s.recall:7.4f} "
                      f"{s.f_score:7.4f} {s.add_s_recall:6.3f} {np.median(run.seconds):7.2f} "
-                     f"{s.failed:6d}  {run.sweep.parameter} = {run.sweep.fixed:.3g}")
+                     f"{s.failed:6d}  {run.sweep.parameter} = {fixed}")
         loso = run.loso_summary
         if loso is not None:
             lines.append(f"{'ours: ' + run.method + ', LOSO':36s} {loso.precision:9.4f} "

@@ -67,7 +67,7 @@ class MethodRun:
         return summarize([row[c] for row, c in zip(self.swept, choices, strict=True)])
 
     @property
-    def loso_values(self) -> list[float]:
+    def loso_values(self) -> list[tuple[float, ...]]:
         return [self.sweep.values[c] for c in self.loso_choices or []]
 
     def mean_steps(self) -> dict[str, float]:
@@ -108,8 +108,9 @@ def run_method(method: Method, split: str, cases: list[Any], progress: bool) -> 
         # must give the fixed run's answer, or the remembering is wrong
         again = run.swept[-1][method.sweep_spec.values.index(method.sweep_spec.fixed)]
         if _counts(again) != _counts(run.scores[-1]):
-            run.errors.append(f"{case.case}: the sweep at {method.sweep_spec.parameter} = "
-                              f"{method.sweep_spec.fixed} disagrees with the fixed run")
+            spec = method.sweep_spec
+            run.errors.append(f"{case.case}: the sweep at {spec.parameter} = "
+                              f"{spec.describe(spec.fixed)} disagrees with the fixed run")
         if method.steps is not None:
             run.steps.append(dict(method.steps))
     return run

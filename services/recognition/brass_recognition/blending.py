@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .config import DetectionConfig
 from .model import Blending
 
 SCORES = ("ransac", "sift", "color", "shape", "ransac_relative")
@@ -60,6 +61,23 @@ def blend_features(e: ClusterEvidence, metafeatures: bool) -> np.ndarray:
     return (meta[:, :, None] * scores[:, None, :]).reshape(len(e.raw), -1)
 
 
+def colour_passes(e: ClusterEvidence, ratio_color: float) -> np.ndarray:
+    """Which candidates pass the colour ratio check s^color / |F^color| > r_color (all of
+    them when the cluster has no colour queries)."""
+    if e.query_counts[1] <= 0:
+        return np.ones(len(e.objects), bool)
+    return np.asarray(e.raw[:, 2] / e.query_counts[1] > ratio_color)
+
+
+def declarable(e: ClusterEvidence, config: DetectionConfig) -> np.ndarray:
+    """Which candidates blending may declare: the colour ratio check holds with blending
+    too (the source's second threshold beside the blending one, Section 2.3.2), and the
+    pose has ``min_inliers`` RANSAC inliers or the cluster enough colour queries to judge
+    it without them (an untextured object on a resting pose)."""
+    return colour_passes(e, config.ratio_color) & (
+        (e.raw[:, 0] >= config.min_inliers) | (e.query_counts[1] >= 10))
+
+
 def blended_scores(blending: Blending, e: ClusterEvidence, metafeatures: bool) -> np.ndarray:
     key = WITH_META if metafeatures else WITHOUT_META
     return blend_features(e, metafeatures) @ np.asarray(blending.weights[key])
@@ -72,7 +90,8 @@ class Example:
 
 
 def fit_ranking_svm(examples: list[Example], metafeatures: bool, shuffle_labels: bool = False,
-                    seed: int = 0) -> tuple[np.ndarray, float]:
+                    seed: int = 0, config: DetectionConfig | None = None
+                    ) -> tuple[np.ndarray, float]:
     """Weights of a linear ranking SVM (pairwise differences, true object over every other
     candidate) and the threshold that maximises F-score on the examples."""
     from sklearn.svm import LinearSVC
@@ -95,17 +114,22 @@ def fit_ranking_svm(examples: list[Example], metafeatures: bool, shuffle_labels:
     svm = LinearSVC(C=1.0, fit_intercept=False, max_iter=20000)
     svm.fit(x * signs[:, None], signs)
     weights = svm.coef_.ravel()
-    return weights, choose_threshold(examples, weights, metafeatures)
+    return weights, choose_threshold(examples, weights, metafeatures, config)
 
 
-def choose_threshold(examples: list[Example], weights: np.ndarray, metafeatures: bool) -> float:
-    """The threshold on the best blended score with the highest F-score on ``examples``."""
+def choose_threshold(examples: list[Example], weights: np.ndarray, metafeatures: bool,
+                     config: DetectionConfig | None = None) -> float:
+    """The threshold on the best declarable blended score (as ``Recognizer.decide`` sees it
+    under ``config``) with the highest F-score on ``examples``."""
+    config = config or DetectionConfig()
     best, correct, positives = [], [], 0
     for ex in examples:
         positives += ex.truth is not None
-        if len(ex.evidence.objects) == 0:
+        eligible = declarable(ex.evidence, config)
+        if not eligible.any():
             continue
-        scores = blend_features(ex.evidence, metafeatures) @ weights
+        scores = np.where(eligible, blend_features(ex.evidence, metafeatures) @ weights,
+                          -np.inf)
         top = int(np.argmax(scores))
         best.append(float(scores[top]))
         correct.append(ex.truth is not None and int(ex.evidence.objects[top]) == ex.truth)
@@ -120,10 +144,13 @@ def choose_threshold(examples: list[Example], weights: np.ndarray, metafeatures:
     return float((best[order[k]] + below) / 2)
 
 
-def train_weights(examples: list[Example], shuffle_labels: bool = False) -> Blending:
+def train_weights(examples: list[Example], shuffle_labels: bool = False,
+                  config: DetectionConfig | None = None) -> Blending:
+    """Both sets of weights, each with the threshold that suits detection under ``config``
+    (the default detection's when None)."""
     weights, thresholds = {}, {}
     for key, meta in ((WITH_META, True), (WITHOUT_META, False)):
-        w, t = fit_ranking_svm(examples, meta, shuffle_labels)
+        w, t = fit_ranking_svm(examples, meta, shuffle_labels, config=config)
         weights[key], thresholds[key] = w.tolist(), t
     return Blending(weights, thresholds, len(examples))
 

@@ -91,6 +91,7 @@ class DetectionConfig:
     # this many more candidates by colour alone, for objects with no SIFT pose
     resting_poses: bool = True
     colour_candidates: int = 3
+    colour_candidate_share: float = 0.6  # of the cluster's colours the object must have
     use_shape: bool = True
     # off: no pose-based verification scores, declared by s^NN and the ratio test alone
     # (Table 2.6); blending needs them

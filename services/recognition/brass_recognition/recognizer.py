@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .blending import ClusterEvidence, blended_scores
+from .blending import ClusterEvidence, blended_scores, colour_passes, declarable
 from .config import DetectionConfig
 from .errors import RecognitionInputError
 from .geometry import Plane, invert, transform
@@ -20,7 +20,7 @@ from .model import ModelLibrary
 from .pose import ransac_pose
 from .queries import ClusterQueries, cluster_queries
 from .resting import ClusterOnTable, RestingModel, poses_on
-from .segmentation import cluster_pixels, find_table, object_pixels
+from .segmentation import Table, cluster_pixels, find_table, object_pixels
 from .timing import StepTimes
 from .verification import verify
 from .views import Camera, check_organized
@@ -205,7 +205,7 @@ class Recognizer:
         covered.sort(reverse=True)
         empty = (np.zeros((0, 3)), np.zeros((0, 3)))
         return [(obj, empty) for share, obj in covered[:self.config.colour_candidates]
-                if share >= self.config.ratio_color]
+                if share >= self.config.colour_candidate_share]
 
     def _correspondences(self, q: ClusterQueries, exclude: frozenset[int]
                          ) -> list[tuple[int, tuple[np.ndarray, np.ndarray]]]:
@@ -235,10 +235,7 @@ class Recognizer:
         if len(e.objects) == 0:
             return None
         if cfg.blending and self.library.blending is not None:
-            # a pose with too few RANSAC inliers may still be declared when most of the
-            # cluster's colours agree with it (an untextured object on a resting pose)
-            eligible = (e.raw[:, 0] >= cfg.min_inliers) | (
-                self._colour_passes(e) & (e.query_counts[1] >= 10))
+            eligible = declarable(e, cfg)
             if not eligible.any():
                 return None
             blended = blended_scores(self.library.blending, e, cfg.metafeatures)
@@ -282,9 +279,7 @@ class Recognizer:
         """Which hypotheses pass the colour ratio check s^color / |F^color| > r_color.
         Applied to each hypothesis before ranking: a wrong object that collects more
         RANSAC inliers (a blue cup on a green cup's SIFT) must not veto the right one."""
-        if e.query_counts[1] <= 0:
-            return np.ones(len(e.objects), bool)
-        return np.asarray(e.raw[:, 2] / e.query_counts[1] > self.config.ratio_color)
+        return colour_passes(e, self.config.ratio_color)
 
     # -- the scene -----------------------------------------------------------------------
 
@@ -292,11 +287,8 @@ class Recognizer:
         times = times if times is not None else StepTimes()
         scene = scene_arrays(cloud)
         start = time.perf_counter()
-        rng = np.random.default_rng(self.config.seed)
-        table = find_table(scene.xyz, scene.gravity, self.config, rng)
-        candidates = object_pixels(scene.xyz, table, self.config)
+        table, masks = self.segment(scene)
         min_points = self._min_points(scene.camera)
-        masks = cluster_pixels(scene.xyz, candidates, self.config, min_points)
         times.add("Segmentation", start)
         accepted = self._detect_clusters(scene, masks, times, table.plane)
         if self.config.undersegmentation and accepted:
@@ -310,6 +302,14 @@ class Recognizer:
             times.add("Scene consistency", start)
         return [Detection(self.library.objects[h.obj].label, h.pose, h.score)
                 for h in accepted]
+
+    def segment(self, scene: SceneArrays) -> tuple[Table, list[np.ndarray]]:
+        """The table and the clusters above it (Section 2.2.4.1)."""
+        rng = np.random.default_rng(self.config.seed)
+        table = find_table(scene.xyz, scene.gravity, self.config, rng)
+        candidates = object_pixels(scene.xyz, table, self.config)
+        return table, cluster_pixels(scene.xyz, candidates, self.config,
+                                     self._min_points(scene.camera))
 
     def _min_points(self, camera: Camera) -> int:
         return max(20, int(self.config.min_cluster_points * camera.width * camera.height

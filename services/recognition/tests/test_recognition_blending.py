@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from brass_recognition import DetectionConfig
 from brass_recognition.blending import (
     ClusterEvidence,
     Example,
@@ -12,6 +13,10 @@ from brass_recognition.blending import (
     blended_scores,
     train_weights,
 )
+
+# these scores' colour is only informative on saturated images, so the colour ratio check
+# that detection applies before blending does not hold for them: it is off here
+NO_COLOUR_CHECK = DetectionConfig(ratio_color=0.0)
 
 
 def evidence(rng: np.random.Generator, truth: int | None, n: int = 4) -> ClusterEvidence:
@@ -55,14 +60,14 @@ def test_products_of_metafeatures_and_scores():
 
 @pytest.mark.slow
 def test_the_ranking_svm_learns_to_declare_the_true_object():
-    blending = train_weights(examples(1, 600))
+    blending = train_weights(examples(1, 600), config=NO_COLOUR_CHECK)
     test = examples(2, 300)
     assert accuracy(blending, test, metafeatures=True) > 0.9
     assert accuracy(blending, test, metafeatures=False) > 0.85
 
 
 def test_shuffled_training_labels_lose_the_ranking():
-    shuffled = train_weights(examples(1, 600), shuffle_labels=True)
-    learned = train_weights(examples(1, 600))
+    shuffled = train_weights(examples(1, 600), shuffle_labels=True, config=NO_COLOUR_CHECK)
+    learned = train_weights(examples(1, 600), config=NO_COLOUR_CHECK)
     test = examples(2, 300)
     assert accuracy(shuffled, test, True) < accuracy(learned, test, True) - 0.2

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 from brass_recognition.blending import ClusterEvidence
 from brass_recognition.config import DetectionConfig, FeatureConfig
+from brass_recognition.model import Blending
 from brass_recognition.queries import cluster_queries
 from brass_recognition.recognizer import ClusterScores, Recognizer, _Hypothesis
 from brass_recognition.segmentation import cluster_pixels, find_table, object_pixels
@@ -83,6 +84,21 @@ def test_a_wrong_object_whose_colour_the_pose_contradicts_does_not_veto_the_righ
     # a blue cup collecting more RANSAC inliers on a green cup's SIFT, no colour agreeing
     found = declared([[40, 30, 0, 20], [25, 20, 30, 25]])
     assert found is not None and found[0] == 1
+
+
+def test_blending_declares_no_object_whose_colour_the_pose_contradicts():
+    # a lookalike's many RANSAC inliers and shape matches, with 1 of 40 colours agreeing
+    raw = [[60.0, 50.0, 1.0, 45.0], [30.0, 25.0, 36.0, 20.0]]
+    e = ClusterEvidence(np.arange(2), np.asarray(raw), np.array([100.0, 40.0, 50.0]), 0.3,
+                        0.2, np.ones(2))
+    scores = ClusterScores(None, e, np.tile(np.eye(4), (2, 1, 1)))  # type: ignore[arg-type]
+    library = tiny_library()
+    library.blending = Blending({"plain": [1.0, 1.0, 0.2, 1.0, 1.0]}, {"plain": 0.5})
+    at = {ratio: Recognizer(library, config=DetectionConfig(metafeatures=False,
+                                                            ratio_color=ratio)).decide(scores)
+          for ratio in (0.0, 0.6)}
+    assert at[0.0] is not None and at[0.0][0] == 0      # without the check the lookalike wins
+    assert at[0.6] is not None and at[0.6][0] == 1
 
 
 def test_no_hypothesis_passing_the_colour_check_declares_nothing():
