@@ -208,6 +208,8 @@ def size_json(r: SizeRun) -> dict[str, Any]:
             "seconds_per_scene": r.run.seconds, "cpu_seconds": asdict(r.cpu_seconds),
             "cpu_seconds_per_scene": r.run.cpu_seconds, "index_s": r.index_s,
             "mean_step_s_per_scene": r.run.mean_steps(), "summary": asdict(r.run.summary),
+            "threshold": {"parameters": list(r.run.sweep.parameters),
+                          "fixed": list(r.run.sweep.fixed)},
             "loso": None if loso is None else {**asdict(loso),
                                                "chosen_per_scene": r.run.loso_values},
             "errors": r.run.errors}

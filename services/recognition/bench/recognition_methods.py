@@ -1,14 +1,17 @@
-"""The methods the recognition bench runs, each with the acceptance threshold it sweeps for
+"""The methods the recognition bench runs, each with the acceptance thresholds it sweeps for
 the leave-one-scene-out selection (Section 2.3.2): the FPFH baseline's ICP fitness, and the
-recognizer's colour ratio (rules), ratio test (no verification) or blending threshold.
+recognizer's colour ratio (rules), ratio test (no verification) or, with blending, the
+blending threshold and the colour ratio together (the source's two thresholds).
 
-A method answers a scene twice: ``detect`` at its fixed threshold (the run that is timed)
-and then ``sweep`` at every threshold of its grid. The baseline's threshold only drops
-finished detections, so its sweep filters one permissive run. The recognizer's threshold
-acts inside detection (it decides which clusters are re-segmented and which duplicates the
-consistency check keeps), so its sweep re-runs detection at every value, exactly; the
-expensive part, scoring a cluster, does not depend on the threshold and is remembered for
-the scene, so a re-run costs its segmentation and decisions only.
+A method answers a scene twice: ``detect`` at its fixed setting (the run that is timed)
+and then ``sweep`` at every setting of its grid. The baseline's threshold only drops
+finished detections, so its sweep filters one permissive run. The recognizer's thresholds
+act inside detection (they decide which clusters are re-segmented and which duplicates the
+consistency check keeps), so its sweep re-runs detection at every setting, exactly; the
+expensive parts, segmenting the scene and scoring a cluster, do not depend on the
+thresholds and are remembered for the scene (``DECISION_ONLY`` names what may be swept),
+so a re-run costs its decisions, the re-segmentation of unexplained pixels and the scene
+consistency check.
 """
 
 from __future__ import annotations
@@ -37,7 +40,10 @@ FITNESSES = (0.0, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8)
 # the blending threshold's grid, in steps of the trained threshold's size around it: the
 # grid comes from training alone, so no scene's detections shape it
 BLEND_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
-# the colour ratio swept with it; 0 switches the check off
+# the parameters only Recognizer.decide reads: sweeping them leaves what the sweep
+# remembers (segmentation, cluster scores) valid
+DECISION_ONLY = frozenset({"blend_threshold", "ratio_color", "ratio_nn"})
+# the colour ratio swept with it; at 0 a candidate passes with any colour query agreeing
 BLEND_COLOUR_RATIOS = (0.0, 0.4, 0.5, 0.6, 0.7)
 
 
@@ -57,6 +63,9 @@ class ThresholdSweep:
     @classmethod
     def product(cls, first: ThresholdSweep, second: ThresholdSweep) -> ThresholdSweep:
         """Every setting of ``first`` with every setting of ``second``."""
+        if set(first.parameters) & set(second.parameters):
+            raise ValueError(f"a product sweep needs distinct parameters, got "
+                             f"{first.parameters} and {second.parameters}")
         return cls(first.parameters + second.parameters,
                    tuple(a + b for a in first.values for b in second.values),
                    first.fixed + second.fixed)
@@ -99,8 +108,8 @@ class BaselineMethod:
 
 
 class _RememberingRecognizer(Recognizer):
-    """A recognizer whose cluster scores are looked up in ``memo`` (shared by the
-    recognizers of one sweep, emptied per scene) before they are computed."""
+    """A recognizer whose segmentation and cluster scores are looked up in ``memo`` (shared
+    by the recognizers of one sweep, emptied per scene) before they are computed."""
 
     def __init__(self, library: ModelLibrary, config: DetectionConfig,
                  memo: dict[Any, Any]) -> None:
@@ -125,8 +134,8 @@ class _RememberingRecognizer(Recognizer):
 
 
 def recognizer_sweep(library: ModelLibrary, config: DetectionConfig) -> ThresholdSweep:
-    """What decides acceptance in ``config``: the blending threshold, else the colour ratio
-    check, else (no verification) the ratio test."""
+    """What decides acceptance in ``config``: the blending threshold with the colour ratio,
+    else the colour ratio check, else (no verification) the ratio test."""
     if config.blending:
         assert library.blending is not None
         key = WITH_META if config.metafeatures else WITHOUT_META
@@ -150,6 +159,10 @@ class RecognizerMethod:
     def __init__(self, name: str, library: ModelLibrary, config: DetectionConfig) -> None:
         self.name = name
         self.sweep_spec = recognizer_sweep(library, config)
+        remembered = set(self.sweep_spec.parameters) - DECISION_ONLY
+        if remembered:
+            raise ValueError(f"cannot sweep {sorted(remembered)}: segmentation and cluster "
+                             f"scores are remembered across a sweep, and they may depend on it")
         self.memo: dict[Any, Any] = {}
         self.fixed = _RememberingRecognizer(library, self._at(config, self.sweep_spec.fixed),
                                             self.memo)

@@ -1,6 +1,6 @@
-"""One method on one split: its scores at the fixed threshold and at every threshold of its
+"""One method on one split: its scores at the fixed setting and at every setting of its
 sweep, the seconds and stage times of each scene, and the leave-one-scene-out result
-(Section 2.3.2: scene i is scored at the threshold that maximises F on the other scenes)."""
+(Section 2.3.2: scene i is scored at the setting that maximises F on the other scenes)."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ class MethodRun:
     split: str
     sweep: ThresholdSweep
     scores: list[SceneScore] = field(default_factory=list)
-    swept: list[list[SceneScore]] = field(default_factory=list)   # [scene][threshold]
+    swept: list[list[SceneScore]] = field(default_factory=list)   # [scene][setting]
     seconds: list[float] = field(default_factory=list)
     cpu_seconds: list[float] = field(default_factory=list)   # the process's, all threads
     steps: list[dict[str, float]] = field(default_factory=list)
@@ -104,8 +104,9 @@ def run_method(method: Method, split: str, cases: list[Any], progress: bool) -> 
             continue
         run.scores.append(_score(found, case.truth))
         run.swept.append([_score(f, case.truth) for f in swept])
-        # the sweep re-runs detection with remembered cluster scores: at the fixed value it
-        # must give the fixed run's answer, or the remembering is wrong
+        # the sweep re-runs detection with what the fixed run remembered: at the fixed setting
+        # it must give the fixed run's answer (what may be swept without invalidating the
+        # memo is checked when the method is made: DECISION_ONLY)
         again = run.swept[-1][method.sweep_spec.values.index(method.sweep_spec.fixed)]
         if _counts(again) != _counts(run.scores[-1]):
             spec = method.sweep_spec

@@ -1,7 +1,9 @@
 """Multimodal blending of Section 2.2.4.3: feature-weighted linear stacking turned into a
 ranking SVM. For each candidate object of a cluster the feature vector holds every product
 of a metafeature (Table 2.2) with a model score; a linear ranking SVM learns weights so the
-true object outscores the others, and a threshold on the best score rejects imposters.
+true object outscores the others, and a threshold on the best declarable score (the colour
+ratio check holds first) rejects imposters. The SVM ranks every candidate; only the
+declaration applies the check.
 
 Training data are simulated occlusions of training views (Section 2.2.4.3): a view's
 object cut by a random half-plane, recoloured by a random lighting gain, queried on a

@@ -38,7 +38,9 @@ def leave_one_scene_out(sweep: Sequence[Sequence[DetectionCounts]]) -> list[int]
     """For each scene ``i``, the index of the threshold that maximises the pooled F-score of
     ``sweep[j][t]`` over the scenes ``j != i``. Ties go to the middle of the tied indices
     (the thresholds are expected in order, and the middle of a plateau is the choice least
-    sensitive to the scenes left out)."""
+    sensitive to the scenes left out). A grid of two thresholds flattened (the bench's
+    blending threshold x colour ratio, the last varying fastest) is ordered by the first,
+    so its ties go to the middle in the first and may fall at an edge of the second."""
     if len(sweep) < 2:
         raise ValueError(f"leave-one-scene-out needs at least 2 scenes, got {len(sweep)}")
     widths = {len(row) for row in sweep}

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from brass_recognition import DetectionConfig
 from brass_recognition.model import Blending
 
@@ -28,6 +29,22 @@ def test_a_product_sweep_holds_every_pair_and_the_fixed_one():
     assert both.values[:3] == ((1.0, 0.0), (1.0, 0.5), (1.0, 0.6))   # the last varies fastest
     assert both.settings((3.0, 0.5)) == {"blend_threshold": 3.0, "ratio_color": 0.5}
     assert both.describe(both.fixed) == "2, 0.6"
+
+
+def test_a_product_of_sweeps_over_one_parameter_is_refused():
+    sweep = ThresholdSweep.around("ratio_color", (0.4,), 0.6)
+    with pytest.raises(ValueError, match="distinct parameters"):
+        ThresholdSweep.product(sweep, sweep)
+
+
+def test_a_sweep_over_what_the_sweep_remembers_is_refused(monkeypatch):
+    # the query stride changes the cluster scores remembered across the sweep
+    import recognition_methods
+
+    monkeypatch.setattr(recognition_methods, "recognizer_sweep", lambda library, config:
+                        ThresholdSweep.around("query_stride_px", (2, 4), 3))
+    with pytest.raises(ValueError, match="query_stride_px"):
+        RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
 
 
 def test_blending_sweeps_its_threshold_and_the_colour_ratio_together():

@@ -11,6 +11,8 @@ from brass_recognition.blending import (
     Example,
     blend_features,
     blended_scores,
+    choose_threshold,
+    declarable,
     train_weights,
 )
 
@@ -71,3 +73,38 @@ def test_shuffled_training_labels_lose_the_ranking():
     learned = train_weights(examples(1, 600), config=NO_COLOUR_CHECK)
     test = examples(2, 300)
     assert accuracy(shuffled, test, True) < accuracy(learned, test, True) - 0.2
+
+
+def test_a_candidate_is_declarable_on_its_colour_and_its_inliers_or_enough_colour():
+    raw = np.array([[20.0, 10, 30, 5],      # colour agrees, RANSAC inliers
+                    [20.0, 10, 3, 5],       # colour contradicts the pose
+                    [0.0, 0, 30, 5]])       # colour agrees, no RANSAC pose
+    config = DetectionConfig()
+    many = ClusterEvidence(np.arange(3), raw, np.array([60.0, 40.0, 20.0]), 0.5, 0.5,
+                           np.ones(3))
+    assert declarable(many, config).tolist() == [True, False, True]
+    few = ClusterEvidence(np.arange(3), np.minimum(raw, [20, 10, 8, 5]),
+                          np.array([60.0, 8.0, 20.0]), 0.5, 0.5, np.ones(3))
+    assert declarable(few, config).tolist() == [True, False, False]   # < 10 colour queries
+    none = ClusterEvidence(np.arange(3), raw * [1, 1, 0, 1], np.array([60.0, 0.0, 20.0]),
+                           0.5, 0.5, np.ones(3))
+    assert declarable(none, config).tolist() == [True, True, False]   # no colour to check
+
+
+def test_a_colour_contradicted_imposter_does_not_set_the_threshold():
+    weights = np.array([1.0, 0.0, 0.0, 0.0, 0.0])          # s^NN / |F_sift| alone
+    counts = np.array([100.0, 40.0, 50.0])
+
+    def example(nn: float, colour: float, truth: int | None) -> Example:
+        e = ClusterEvidence(np.array([0]), np.array([[nn, 0.0, colour, 0.0]]), counts, 0.5,
+                            0.5, np.ones(1))
+        return Example(e, truth)
+
+    # imposters scoring between two groups of true objects, their colours disagreeing
+    found = ([example(50 + i, 35, 0) for i in range(10)]
+             + [example(40 + i % 10, 2, None) for i in range(25)]
+             + [example(30 + i, 35, 0) for i in range(10)])
+    with_check = choose_threshold(found, weights, metafeatures=False)
+    without = choose_threshold(found, weights, False, DetectionConfig(ratio_color=0.0))
+    assert with_check < 0.30                 # every true object declared
+    assert 0.49 < without < 0.50             # above the imposters, losing the low ones
