@@ -17,7 +17,8 @@ from brass_recognition.blending import (
 )
 
 # these scores' colour is only informative on saturated images, so the colour ratio check
-# that detection applies before blending does not hold for them: it is off here
+# that detection applies before blending does not hold for them: at a ratio of 0 it passes
+# every candidate with any colour agreeing, which all of these have
 NO_COLOUR_CHECK = DetectionConfig(ratio_color=0.0)
 
 
