@@ -1,17 +1,19 @@
 """The methods the recognition bench runs, each with the acceptance thresholds it sweeps for
 the leave-one-scene-out selection (Section 2.3.2): the FPFH baseline's ICP fitness, and the
 recognizer's colour ratio (rules), ratio test (no verification) or, with blending, the
-blending threshold and the colour ratio together (the source's two thresholds).
+blending threshold and the colour ratio together (the source's two thresholds); with
+verification, the share of a declared object's model points that the scene consistency
+check needs the observed depth to agree with is chosen with them.
 
 A method answers a scene twice: ``detect`` at its fixed setting (the run that is timed)
 and then ``sweep`` at every setting of its grid. The baseline's threshold only drops
 finished detections, so its sweep filters one permissive run. The recognizer's thresholds
 act inside detection (they decide which clusters are re-segmented and which duplicates the
 consistency check keeps), so its sweep re-runs detection at every setting, exactly; the
-expensive parts, segmenting the scene and scoring a cluster, do not depend on the
+expensive parts, segmenting the scene, scoring a cluster, refining a declared pose and
+finding the pixels a set of accepted objects leaves unexplained, do not depend on the
 thresholds and are remembered for the scene (``DECISION_ONLY`` names what may be swept),
-so a re-run costs its decisions, the re-segmentation of unexplained pixels and the scene
-consistency check.
+so a re-run costs its decisions and the scene consistency check.
 """
 
 from __future__ import annotations
@@ -40,11 +42,16 @@ FITNESSES = (0.0, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8)
 # the blending threshold's grid, in steps of the trained threshold's size around it: the
 # grid comes from training alone, so no scene's detections shape it
 BLEND_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
-# the parameters only Recognizer.decide reads: sweeping them leaves what the sweep
-# remembers (segmentation, cluster scores) valid
-DECISION_ONLY = frozenset({"blend_threshold", "ratio_color", "ratio_nn"})
+# the parameters only declaring (Recognizer.decide) and the scene consistency check read:
+# sweeping them leaves what the sweep remembers (segmentation, cluster scores, refined
+# poses, the unexplained pixels of a set of accepted objects) valid
+DECISION_ONLY = frozenset({"blend_threshold", "ratio_color", "ratio_nn",
+                           "consistency_min_fraction"})
 # the colour ratio swept with it; at 0 a candidate passes with any colour query agreeing
 BLEND_COLOUR_RATIOS = (0.0, 0.4, 0.5, 0.6, 0.7)
+# the share of a declared object's visible model points the observed depth must agree
+# with (the scene consistency check), swept with the colour ratio and blending threshold
+CONSISTENCY_FRACTIONS = (0.5, 0.7, 0.9)
 
 
 @dataclass(frozen=True)
@@ -125,17 +132,39 @@ class _RememberingRecognizer(Recognizer):
                       camera: Camera, exclude: frozenset[int] = frozenset(),
                       grid_offset: int = 0, times: StepTimes | None = None,
                       table: Plane | None = None) -> ClusterScores:
-        key = (mask.shape, hashlib.blake2b(np.packbits(mask).tobytes()).digest(), exclude,
-               grid_offset, table is None)
+        key = (_mask_key(mask), exclude, grid_offset, table is None)
         if key not in self.memo:
             self.memo[key] = super().score_cluster(rgb, xyz, mask, camera, exclude,
                                                    grid_offset, times, table)
         return self.memo[key]
 
+    def refine_pose(self, scene: SceneArrays, obj: int, pose: np.ndarray,
+                    mask: np.ndarray) -> np.ndarray:
+        key = ("refined", obj, pose.tobytes(), _mask_key(mask))
+        if key not in self.memo:
+            self.memo[key] = super().refine_pose(scene, obj, pose, mask)
+        return self.memo[key]  # type: ignore[no-any-return]
+
+
+    def unexplained(self, scene: SceneArrays, accepted: list[Any],
+                    min_points: int) -> list[np.ndarray]:
+        key = ("unexplained", min_points, tuple((h.obj, h.pose.tobytes(), _mask_key(h.mask))
+                                                for h in accepted))
+        if key not in self.memo:
+            self.memo[key] = super().unexplained(scene, accepted, min_points)
+        return self.memo[key]  # type: ignore[no-any-return]
+
+
+def _mask_key(mask: np.ndarray) -> tuple[Any, ...]:
+    return (mask.shape, hashlib.blake2b(np.packbits(mask).tobytes()).digest())
+
 
 def recognizer_sweep(library: ModelLibrary, config: DetectionConfig) -> ThresholdSweep:
     """What decides acceptance in ``config``: the blending threshold with the colour ratio,
-    else the colour ratio check, else (no verification) the ratio test."""
+    else the colour ratio check, each with the consistency check's agreeing share; else
+    (no verification) the ratio test."""
+    consistency = ThresholdSweep.around("consistency_min_fraction", CONSISTENCY_FRACTIONS,
+                                        config.consistency_min_fraction)
     if config.blending:
         assert library.blending is not None
         key = WITH_META if config.metafeatures else WITHOUT_META
@@ -143,12 +172,15 @@ def recognizer_sweep(library: ModelLibrary, config: DetectionConfig) -> Threshol
         fixed = trained if config.blend_threshold is None else config.blend_threshold
         size = max(abs(trained), 0.1)
         # the source's two thresholds, chosen together: blending and the colour ratio
-        return ThresholdSweep.product(
+        return ThresholdSweep.product(ThresholdSweep.product(
             ThresholdSweep.around("blend_threshold",
                                   tuple(trained + size * s for s in BLEND_STEPS), fixed),
-            ThresholdSweep.around("ratio_color", BLEND_COLOUR_RATIOS, config.ratio_color))
+            ThresholdSweep.around("ratio_color", BLEND_COLOUR_RATIOS, config.ratio_color)),
+            consistency)
     if config.verification:
-        return ThresholdSweep.around("ratio_color", COLOUR_RATIOS, config.ratio_color)
+        return ThresholdSweep.product(
+            ThresholdSweep.around("ratio_color", COLOUR_RATIOS, config.ratio_color),
+            consistency)
     return ThresholdSweep.around("ratio_nn", NN_RATIOS, config.ratio_nn)
 
 

@@ -102,6 +102,16 @@ class DetectionConfig:
     undersegmentation: bool = True
     scene_consistency: bool = True
     consistency_min_fraction: float = 0.5
+    # a declared pose is refined by ICP onto its cluster's points (kept where the observed
+    # depth agrees with it at least as well): RANSAC's 3-point poses of small or thin
+    # objects were often a few millimetres off, enough for the consistency check to drop a
+    # fully visible marker (0.43 of its points agreeing before, 0.96 after)
+    refine_pose: bool = True
+    icp_iterations: int = 20
+    icp_max_points: int = 1000        # of the cluster's points, evenly strided
+    icp_start_m: float = 0.02
+    icp_end_m: float = 0.006
+    consistency_tolerance: float = 0.02   # m: observed depth this close to the model agrees
     one_per_instance: bool = True     # each library model is one physical object
     keypoint_queries: bool = False    # sparse SIFT keypoints instead of the dense grid
     keypoint_models: bool = False     # match against the sparse keypoint models

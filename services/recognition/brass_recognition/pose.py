@@ -6,8 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from .geometry import kabsch, transform
+from .geometry import invert, kabsch, transform
 
 
 @dataclass(frozen=True)
@@ -87,4 +88,25 @@ def _polish(pose: np.ndarray, query: np.ndarray, model: np.ndarray,
         if close.sum() < 6:
             break
         pose = kabsch(model[close][None], query[close][None])[0]
+    return pose
+
+
+def icp_to_cluster(pose: np.ndarray, observed: np.ndarray, surface: np.ndarray,
+                   tree: cKDTree, iterations: int, start_m: float, end_m: float
+                   ) -> np.ndarray:
+    """Point-to-point ICP of a declared pose (camera from object) onto the cluster's
+    ``observed`` points (camera frame): each observed point is paired with the nearest
+    model ``surface`` point (object frame, indexed by ``tree``) within a distance that
+    shrinks from ``start_m`` to ``end_m``. Pairing from the observed side leaves the model's
+    hidden and occluded parts out of the fit, and points of a neighbouring object that
+    share the cluster find no partner."""
+    for i in range(iterations):
+        reach = start_m + (end_m - start_m) * i / max(iterations - 1, 1)
+        local = transform(invert(pose), observed)
+        distance, index = tree.query(local, distance_upper_bound=reach)
+        paired = np.isfinite(distance)
+        if paired.sum() < 6:
+            break
+        step = kabsch(local[paired][None], surface[index[paired]][None])[0]
+        pose = pose @ invert(step)
     return pose

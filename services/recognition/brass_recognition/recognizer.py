@@ -17,7 +17,7 @@ from .config import DetectionConfig
 from .errors import RecognitionInputError
 from .geometry import Plane, invert, transform
 from .model import ModelLibrary
-from .pose import ransac_pose
+from .pose import icp_to_cluster, ransac_pose
 from .queries import ClusterQueries, cluster_queries
 from .resting import ClusterOnTable, RestingModel, poses_on
 from .segmentation import Table, cluster_pixels, find_table, object_pixels
@@ -293,7 +293,7 @@ class Recognizer:
         accepted = self._detect_clusters(scene, masks, times, table.plane)
         if self.config.undersegmentation and accepted:
             start = time.perf_counter()
-            rest = self._unexplained(scene, accepted, min_points)
+            rest = self.unexplained(scene, accepted, min_points)
             times.add("Segmentation", start)
             accepted += self._detect_clusters(scene, rest, times, table.plane)
         if self.config.scene_consistency:
@@ -328,11 +328,34 @@ class Recognizer:
                 continue
             row, score = decision
             e = scores.evidence
-            found.append(_Hypothesis(int(e.objects[row]), scores.poses[row], score,
-                                     float(e.raw[row, 1:].sum()), mask))
+            obj, pose = int(e.objects[row]), scores.poses[row]
+            if self.config.refine_pose:
+                start = time.perf_counter()
+                pose = self.refine_pose(scene, obj, pose, mask)
+                times.add("Pose refinement (ICP)", start)
+            found.append(_Hypothesis(obj, pose, score, float(e.raw[row, 1:].sum()), mask))
         return found
 
-    def _unexplained(self, scene: SceneArrays, accepted: list[_Hypothesis],
+    def refine_pose(self, scene: SceneArrays, obj: int, pose: np.ndarray,
+                    mask: np.ndarray) -> np.ndarray:
+        """``pose`` of library object ``obj`` refined by ICP onto the cluster ``mask``'s
+        points, kept if the observed depth agrees with it at least as well (Section
+        2.2.4.5's check, so a refinement that slid onto a neighbour is not taken)."""
+        observed = scene.xyz[mask].astype(np.float64)
+        observed = observed[np.isfinite(observed).all(axis=1)]
+        surface = self.library.objects[obj].feature("color")
+        if len(observed) < 6 or len(surface) == 0:
+            return pose
+        cfg = self.config
+        observed = observed[::max(1, len(observed) // cfg.icp_max_points)]
+        refined = icp_to_cluster(pose, observed, surface.points.astype(np.float64),
+                                 surface.tree, cfg.icp_iterations, cfg.icp_start_m,
+                                 cfg.icp_end_m)
+        if self._supported(scene, obj, refined) >= self._supported(scene, obj, pose):
+            return refined
+        return pose
+
+    def unexplained(self, scene: SceneArrays, accepted: list[_Hypothesis],
                      min_points: int) -> list[np.ndarray]:
         """Pixels of the accepted clusters that the accepted objects do not explain,
         re-segmented (Section 2.2.4.4)."""
@@ -354,7 +377,7 @@ class Recognizer:
         marker taken for the black one, is the usual second)."""
         kept: list[_Hypothesis] = []
         for h in sorted(accepted, key=lambda h: -h.verification):
-            if self._supported(scene, h) < self.config.consistency_min_fraction:
+            if self._supported(scene, h.obj, h.pose) < self.config.consistency_min_fraction:
                 continue
             if any(k.obj == h.obj and self._same_place(k, h) for k in kept):
                 continue
@@ -367,12 +390,12 @@ class Recognizer:
         gap = np.linalg.norm(kept.pose[:3, 3] - h.pose[:3, 3])
         return bool(gap < 0.5 * self.library.objects[h.obj].diameter)
 
-    def _supported(self, scene: SceneArrays, h: _Hypothesis) -> float:
-        """Of the model points the pose puts in view, the fraction the observed depth
+    def _supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
+        """Of the model points ``pose`` puts in view, the fraction the observed depth
         agrees with rather than sees through (Section 2.2.4.5)."""
-        model = self.library.objects[h.obj]
+        model = self.library.objects[obj]
         cloud = model.cloud[:: max(1, len(model.cloud) // 2000)].astype(np.float64)
-        points = transform(h.pose, cloud)
+        points = transform(pose, cloud)
         points = points[points[:, 2] > 0.05]
         uv = np.rint(scene.camera.project(points)).astype(np.int64)
         inside = ((uv[:, 0] >= 0) & (uv[:, 0] < scene.camera.width) & (uv[:, 1] >= 0)
@@ -380,7 +403,8 @@ class Recognizer:
         observed = scene.xyz[uv[inside, 1], uv[inside, 0], 2]
         z = points[inside, 2]
         known = np.isfinite(observed)
-        agree = np.abs(observed[known] - z[known]) < 0.02
-        through = observed[known] > z[known] + 0.02
+        tolerance = self.config.consistency_tolerance
+        agree = np.abs(observed[known] - z[known]) < tolerance
+        through = observed[known] > z[known] + tolerance
         total = agree.sum() + through.sum()
         return float(agree.sum() / total) if total else 0.0

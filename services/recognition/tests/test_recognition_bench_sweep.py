@@ -17,7 +17,12 @@ import brass
 from .test_recognition_errors import K, table_cloud, tiny_library
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from recognition_methods import BLEND_COLOUR_RATIOS, RecognizerMethod, ThresholdSweep
+from recognition_methods import (
+    BLEND_COLOUR_RATIOS,
+    CONSISTENCY_FRACTIONS,
+    RecognizerMethod,
+    ThresholdSweep,
+)
 
 
 def test_a_product_sweep_holds_every_pair_and_the_fixed_one():
@@ -47,17 +52,28 @@ def test_a_sweep_over_what_the_sweep_remembers_is_refused(monkeypatch):
         RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
 
 
+def test_the_rules_sweep_the_colour_ratio_with_the_consistency_share():
+    spec = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False)).sweep_spec
+    assert spec.parameters == ("ratio_color", "consistency_min_fraction")
+    assert spec.fixed == (0.6, 0.5) and spec.fixed in spec.values
+    without = RecognizerMethod("nn", tiny_library(),
+                               DetectionConfig(blending=False, verification=False)).sweep_spec
+    assert without.parameters == ("ratio_nn",)
+
+
 def test_blending_sweeps_its_threshold_and_the_colour_ratio_together():
     library = tiny_library()
     library.blending = Blending({"plain": [1.0] * 5, "metafeatures": [0.0] * 40},
                                 {"plain": 2.0, "metafeatures": 1.0})
     method = RecognizerMethod("blending", library, DetectionConfig(metafeatures=False))
     spec = method.sweep_spec
-    assert spec.parameters == ("blend_threshold", "ratio_color")
-    assert spec.fixed == (2.0, 0.6)
-    assert {ratio for _, ratio in spec.values} == {*BLEND_COLOUR_RATIOS, 0.6}
-    assert [(r.config.blend_threshold, r.config.ratio_color) for r in method.swept] == list(
-        spec.values)
+    assert spec.parameters == ("blend_threshold", "ratio_color", "consistency_min_fraction")
+    assert spec.fixed == (2.0, 0.6, 0.5)
+    assert {ratio for _, ratio, _ in spec.values} == {*BLEND_COLOUR_RATIOS, 0.6}
+    assert {share for _, _, share in spec.values} == set(CONSISTENCY_FRACTIONS)
+    assert len(spec.values) == 8 * len(BLEND_COLOUR_RATIOS) * len(CONSISTENCY_FRACTIONS)
+    assert [(r.config.blend_threshold, r.config.ratio_color, r.config.consistency_min_fraction)
+            for r in method.swept] == list(spec.values)
     # an empty table: nothing at the fixed setting nor at any other
     cloud = brass.PointCloud(table_cloud(), rgb=np.zeros((K.height, K.width, 3), np.uint8),
                              intrinsics=K, gravity=[0.0, 0.0, 1.0])
@@ -67,3 +83,31 @@ def test_blending_sweeps_its_threshold_and_the_colour_ratio_together():
         assert recognizer.segment(None) is segments  # type: ignore[arg-type]
     assert method.sweep(cloud) == [[] for _ in spec.values]
     assert method.memo == {}                    # ...and forgotten before the next one
+
+
+def test_a_refined_pose_is_remembered_across_the_sweep(monkeypatch):
+    from brass_recognition.recognizer import Recognizer
+
+    from .test_recognition_errors import black_table_scene
+
+    refined: list[int] = []
+    original = Recognizer.refine_pose
+
+    def counted(self, scene, obj, pose, mask):  # type: ignore[no-untyped-def]
+        refined.append(obj)
+        return original(self, scene, obj, pose, mask)
+
+    monkeypatch.setattr(Recognizer, "refine_pose", counted)
+    method = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
+    scene = black_table_scene(0.6)
+    mask = np.zeros((K.height, K.width), bool)
+    mask[10:20, 10:20] = True
+    pose = np.eye(4)
+    pose[2, 3] = 0.57
+    first = method.fixed.refine_pose(scene, 0, pose, mask)
+    assert method.swept[0].refine_pose(scene, 0, pose.copy(), mask) is first
+    assert len(refined) == 1                     # once for the whole sweep
+    other = mask.copy()
+    other[0, 0] = True                           # another cluster: refined again
+    method.swept[1].refine_pose(scene, 0, pose, other)
+    assert len(refined) == 2

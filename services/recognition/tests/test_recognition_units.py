@@ -12,11 +12,12 @@ from brass_recognition.errors import RecognitionInputError
 from brass_recognition.features import DenseSift, cell_pixels
 from brass_recognition.geometry import transform, voxel_groups
 from brass_recognition.model import Blending, FeatureModel
-from brass_recognition.pose import ransac_pose
-from brass_recognition.recognizer import Recognizer, _Hypothesis
+from brass_recognition.pose import icp_to_cluster, ransac_pose
+from brass_recognition.recognizer import Recognizer
 from brass_recognition.timing import StepTimes
 from brass_recognition.verification import verify
 from brass_recognition.views import Camera
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from .test_recognition_errors import K, black_table_scene, table_cloud, tiny_library
@@ -87,12 +88,51 @@ def test_voxel_groups_average_within_each_voxel():
 def test_a_hypothesis_floating_in_front_of_the_table_is_inconsistent():
     recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
     scene = black_table_scene(0.6)
-    mask = np.ones((48, 64), bool)
     on_table, floating = np.eye(4), np.eye(4)
     on_table[2, 3] = 0.6 + 0.03     # the cube's near face on the table surface
     floating[2, 3] = 0.4            # where the camera sees the table through it
-    assert recognizer._supported(scene, _Hypothesis(0, on_table, 1, 1, mask)) > 0.3
-    assert recognizer._supported(scene, _Hypothesis(0, floating, 1, 1, mask)) == 0.0
+    assert recognizer._supported(scene, 0, on_table) > 0.3
+    assert recognizer._supported(scene, 0, floating) == 0.0
+
+
+def box_surface(n: int, seed: int, half: tuple[float, float, float] = (0.05, 0.03, 0.02)
+                ) -> np.ndarray:
+    """``n`` points on the faces of a box of half-sizes ``half``, centred at the origin."""
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-1, 1, (n, 3))
+    face = rng.integers(0, 3, n)
+    points[np.arange(n), face] = np.sign(points[np.arange(n), face])
+    return points * np.array(half)
+
+
+def test_icp_pulls_a_pose_a_centimetre_off_onto_the_visible_side_of_the_object():
+    surface = box_surface(6000, 0)
+    true = np.eye(4)
+    true[:3, :3] = Rotation.from_euler("xyz", [20, -10, 35], degrees=True).as_matrix()
+    true[:3, 3] = (0.05, -0.02, 0.8)
+    seen = transform(true, box_surface(3000, 1))
+    seen = seen[seen[:, 2] < true[2, 3]]            # roughly the side facing the camera
+    seen += np.random.default_rng(2).normal(0, 0.001, seen.shape)
+    neighbour = transform(true, box_surface(300, 3, (0.02, 0.02, 0.02))) + (0.12, 0, 0)
+    observed = np.vstack([seen, neighbour])          # another object shares the cluster
+    start = true.copy()
+    start[:3, :3] = Rotation.from_euler("z", 6, degrees=True).as_matrix() @ true[:3, :3]
+    start[:3, 3] += (0.008, -0.005, 0.004)
+    refined = icp_to_cluster(start, observed, surface, cKDTree(surface), 20, 0.02, 0.006)
+    assert np.linalg.norm(start[:3, 3] - true[:3, 3]) > 0.009
+    assert np.linalg.norm(refined[:3, 3] - true[:3, 3]) < 0.001
+    cosine = (np.trace(refined[:3, :3].T @ true[:3, :3]) - 1) / 2
+    assert np.degrees(np.arccos(np.clip(cosine, -1, 1))) < 1.0
+
+
+def test_a_pose_is_kept_as_it_was_where_the_cluster_has_too_few_points():
+    recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
+    scene = black_table_scene(0.6)
+    mask = np.zeros((48, 64), bool)
+    mask[10, 10:13] = True
+    pose = np.eye(4)
+    pose[:3, 3] = (0.01, 0.02, 0.5)
+    assert recognizer.refine_pose(scene, 0, pose, mask) is pose
 
 
 def two_candidates(first_colour: float, second: list[float]) -> ClusterEvidence:
