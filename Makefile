@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 PACKAGES := -e sdk/python[worker,ros,docker] -e registry[s3] -e gateway -e services/pointcloud_filter \
             -e services/grasp_outcomes -e datasets[models,sim,browser] \
             -e services/cloth -e services/cloth_disambiguation -e services/cloth_reconfigure \
-            -e services/recognition[scenes] -e services/scanner_control
+            -e services/recognition[scenes,bench] -e services/scanner_control
 STAMP := $(VENV)/.installed
 
 .PHONY: install run test test-all lint bench fuzz clean base-image

@@ -44,6 +44,7 @@ from recognition_inputs import (
     TrainedLibrary,
     add_training_arguments,
     render_library_views,
+    require_plotting,
     split_cases,
     train_timed,
 )
@@ -222,6 +223,7 @@ def load_note(when: str) -> str:
 
 def main() -> None:
     args = parse_args()
+    require_plotting()
     args.out.mkdir(parents=True, exist_ok=True)
     progress = not args.quiet
     loads = [load_note("start")]

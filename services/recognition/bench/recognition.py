@@ -22,8 +22,14 @@ ICP baseline measured in the same run on the same scenes.
 Issue 5's check: if the baseline reaches an F-score of 0.99 on a split, that split is too
 easy and the bench says so.
 
+Two object libraries (``--library``): ``scans``, the shared textured scans in
+``LIBRARY_ORDER`` (the Willow-like split's real imposters are the scans left out), and
+``ycb``, the fifteen YCB-derived scans the product may ship (weakly textured; its
+imposters are the other scans, which are product packages, and procedural shapes).
+
     .venv/bin/python services/recognition/bench/recognition.py \\
-        [--scenes 50] [--library-size 35] [--width 640] [--views 36] [--out DIR]
+        [--library scans|ycb] [--scenes 50] [--library-size 35] [--width 640] [--views 36] \\
+        [--out DIR]
 """
 
 from __future__ import annotations
@@ -40,12 +46,14 @@ import numpy as np
 from brass_recognition import DetectionConfig, ModelLibrary, Timings
 from brass_recognition.scenes import TrainingView
 from brass_recognition.scenes_dataset import SplitConfig
-from brass_recognition.scenes_objects import library_labels
 
 sys.path.insert(0, str(Path(__file__).parent))
 from recognition_inputs import (
+    LIBRARIES,
     add_training_arguments,
+    bench_library,
     render_library_views,
+    require_plotting,
     split_cases,
     train_timed,
 )
@@ -161,7 +169,12 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--scenes", type=int, default=50, help="scenes per split (50)")
     parser.add_argument("--single-scenes", type=int, default=None,
                         help="scenes of the single-object split (default: --scenes)")
-    parser.add_argument("--library-size", type=int, default=35, help="objects (35)")
+    parser.add_argument("--library", choices=LIBRARIES, default="scans",
+                        help="scans: the shared textured scans; ycb: the YCB-derived ones "
+                             "the product may ship (scans)")
+    parser.add_argument("--library-size", type=int, default=None,
+                        help="objects, the first of the library's order (all: 35 scans, "
+                             "15 YCB-derived)")
     add_training_arguments(parser)
     parser.add_argument("--baseline-only", action="store_true",
                         help="do not train or run the recognizer")
@@ -188,17 +201,21 @@ def run_json(run: MethodRun) -> dict[str, Any]:
 
 def main() -> None:
     args = parse_args()
+    require_plotting()
     args.out.mkdir(parents=True, exist_ok=True)
     progress = not args.quiet
     notes: list[str] = []
-    labels = library_labels(args.library_size)
+    labels, imposters = bench_library(args.library, args.library_size)
 
     start = time.perf_counter()
     views = render_library_views(labels, args.views, args.width, args.seed, progress)
-    notes.append(f"training views: {args.views} per object for {len(labels)} objects in "
+    notes.append(f"training views: {args.views} per object for {len(labels)} objects "
+                 f"({args.library} library) in "
                  f"{time.perf_counter() - start:.0f} s")
 
-    common = {"library_size": args.library_size, "width": args.width}
+    common: dict[str, Any] = ({"labels": tuple(labels), "imposters": imposters}
+                              if args.library == "ycb" else {"library_size": len(labels)})
+    common["width"] = args.width
     splits = {"single": SplitConfig(split="challenge", scenes=args.single_scenes or args.scenes,
                                     seed=args.seed + 1000, min_objects=1, max_objects=1,
                                     **common),

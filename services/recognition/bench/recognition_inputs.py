@@ -5,6 +5,7 @@ trained with each step timed per object, and a run's seconds per scene."""
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -15,10 +16,40 @@ import numpy as np
 from brass_recognition import ModelLibrary, Timings, train_library
 from brass_recognition.scenes import TrainingView, render_training_views
 from brass_recognition.scenes_dataset import Case, SplitConfig, read_cases, write_split
-from brass_recognition.scenes_objects import OBJECTS_ROOT
+from brass_recognition.scenes_objects import (
+    LIBRARY_ORDER,
+    OBJECTS_ROOT,
+    SHIPPABLE,
+    library_labels,
+)
 from tqdm import tqdm
 
 from brass_datasets.render import Intrinsics
+
+LIBRARIES = ("scans", "ycb")
+
+
+def require_plotting() -> None:
+    """The benches end with PNG plots: say so before the half hour of work, not after."""
+    if importlib.util.find_spec("matplotlib") is None:
+        raise SystemExit("the recognition benches plot with matplotlib, which is not "
+                         "installed: pip install -e 'services/recognition[bench]' (make "
+                         "install does)")
+
+
+def bench_library(library: str, size: int | None) -> tuple[list[str], tuple[str, ...]]:
+    """The labels of ``library`` (its first ``size``) and, for the YCB-derived one, the
+    real scans its Willow-like split may use as imposters (the scans library's imposters are
+    the scans after it in LIBRARY_ORDER, chosen by the split itself)."""
+    if library == "scans":
+        return library_labels(len(LIBRARY_ORDER) if size is None else size), ()
+    if library != "ycb":
+        raise ValueError(f"library must be one of {LIBRARIES}, got {library!r}")
+    if size is not None and not 1 <= size <= len(SHIPPABLE):
+        raise ValueError(f"library size must be 1..{len(SHIPPABLE)} for the YCB-derived "
+                         f"library, got {size}")
+    labels = list(SHIPPABLE[:size])
+    return labels, tuple(label for label in LIBRARY_ORDER if label not in labels)
 
 
 def add_training_arguments(parser: argparse.ArgumentParser) -> None:

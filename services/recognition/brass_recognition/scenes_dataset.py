@@ -69,6 +69,9 @@ class SplitConfig:
     objects_root: Path = OBJECTS_ROOT
     models_dataset: str | None = None    # what `candidate_objects` maps to, if known
     labels: tuple[str, ...] = field(default=())  # a library other than the default order
+    # real scans the Willow-like split may place as imposters beside a library of ``labels``
+    # (without ``labels``: the scans that follow the library in LIBRARY_ORDER)
+    imposters: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
@@ -82,6 +85,12 @@ class SplitConfig:
             raise ValueError(f"width must be a multiple of 4 and at least 64, got "
                              f"{self.width}")
         library_labels(self.library_size)   # validates the size
+        if self.imposters and not self.labels:
+            raise ValueError("imposters are given with a library of labels; without one they "
+                             "are the scans that follow the library in LIBRARY_ORDER")
+        known = sorted(set(self.imposters) & set(self.labels))
+        if known:
+            raise ValueError(f"imposters must not be library objects, got {known}")
 
     @property
     def library(self) -> list[str]:
@@ -89,7 +98,7 @@ class SplitConfig:
 
     @property
     def imposter_pool(self) -> list[str]:
-        return [] if self.labels else imposter_scans(self.library_size)
+        return list(self.imposters) if self.labels else imposter_scans(self.library_size)
 
 
 def scene_rng(config: SplitConfig, index: int) -> np.random.Generator:

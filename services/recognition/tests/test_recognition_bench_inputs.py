@@ -11,17 +11,33 @@ import numpy as np
 import pytest
 from brass_recognition import ModelLibrary
 from brass_recognition.scenes_dataset import SplitConfig
-from brass_recognition.scenes_objects import library_labels
+from brass_recognition.scenes_objects import LIBRARY_ORDER, SHIPPABLE, library_labels
 
 from .recognition_fixtures import LABELS, OBJECTS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from recognition_inputs import (
     SceneSeconds,
+    bench_library,
     render_library_views,
     split_cases,
     train_timed,
 )
+
+
+def test_the_bench_libraries_and_their_real_imposters() -> None:
+    assert bench_library("scans", None) == (list(LIBRARY_ORDER), ())
+    assert bench_library("scans", 5) == (library_labels(5), ())
+    labels, imposters = bench_library("ycb", None)
+    assert labels == list(SHIPPABLE) and len(labels) == 15
+    assert len(imposters) == 20 and not set(imposters) & set(labels)
+    assert set(imposters) | set(labels) == set(LIBRARY_ORDER)
+    labels, imposters = bench_library("ycb", 3)
+    assert labels == list(SHIPPABLE[:3]) and SHIPPABLE[3] in imposters
+    with pytest.raises(ValueError, match="library size must be 1..15 for the YCB-derived"):
+        bench_library("ycb", 16)
+    with pytest.raises(ValueError, match="library must be one of"):
+        bench_library("kitchen", None)
 
 
 def test_scene_seconds_are_the_mean_median_and_90th_percentile() -> None:

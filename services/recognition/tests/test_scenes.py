@@ -13,9 +13,11 @@ from brass_recognition.scenes import TrainingView, main, render_training_views
 from brass_recognition.scenes_dataset import (
     SplitConfig,
     benchmark_spec,
+    choose_objects,
     generate_scene,
     read_cases,
     read_library,
+    scene_rng,
     scene_truth,
     write_split,
 )
@@ -164,6 +166,26 @@ def test_library_choice_is_fixed() -> None:
         library_labels(0)
     with pytest.raises(ValueError, match="split must be one of"):
         SplitConfig(split="kitchen")
+
+
+def test_a_library_of_labels_takes_its_real_imposters_from_the_list_given() -> None:
+    pool = ("glue_1", "scissors")
+    config = replace(small_config("willow"), imposters=pool)
+    assert config.imposter_pool == list(pool)
+    assert small_config("willow").imposter_pool == []      # procedural imposters only
+    real: set[str] = set()
+    for index in range(12):
+        objects, flags = choose_objects(config, scene_rng(config, index))
+        for obj, imposter in zip(objects, flags, strict=True):
+            if not imposter:
+                assert obj.label in CHEAP
+            elif obj.label in LIBRARY_ORDER:
+                real.add(obj.label)
+    assert real and real <= set(pool)
+    with pytest.raises(ValueError, match="must not be library objects, got \\['soap'\\]"):
+        replace(config, imposters=("soap", "glue_1"))
+    with pytest.raises(ValueError, match="imposters are given with a library of labels"):
+        SplitConfig(split="willow", imposters=pool)
 
 
 def truth_with(objects: list[dict[str, object]]) -> dict[str, object]:
