@@ -93,6 +93,13 @@ def test_a_hypothesis_floating_in_front_of_the_table_is_inconsistent():
     floating[2, 3] = 0.4            # where the camera sees the table through it
     assert recognizer._supported(scene, 0, on_table) > 0.3
     assert recognizer._supported(scene, 0, floating) == 0.0
+    # the cube's points lie up to 3 cm from its centre, here 1 cm in front of the table: at
+    # a tolerance of 5 mm more of them count as seen through than at the default 2 cm
+    near = np.eye(4)
+    near[2, 3] = 0.6 - 0.01
+    strict = Recognizer(tiny_library(), config=DetectionConfig(blending=False,
+                                                               consistency_tolerance=0.005))
+    assert strict._supported(scene, 0, near) < recognizer._supported(scene, 0, near) < 1.0
 
 
 def box_surface(n: int, seed: int, half: tuple[float, float, float] = (0.05, 0.03, 0.02)
