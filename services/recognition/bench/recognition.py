@@ -25,7 +25,8 @@ easy and the bench says so.
 Two object libraries (``--library``): ``scans``, the shared textured scans in
 ``LIBRARY_ORDER`` (the Willow-like split's real imposters are the scans left out), and
 ``ycb``, the fifteen YCB-derived scans the product may ship (weakly textured; its
-imposters are the other scans, which are product packages, and procedural shapes).
+imposters are the other scans: packages, cups, markers, holders, a stapler, a hammer, and
+any YCB-derived scan left out by ``--library-size``, besides procedural shapes).
 
     .venv/bin/python services/recognition/bench/recognition.py \\
         [--library scans|ycb] [--scenes 50] [--library-size 35] [--width 640] [--views 36] \\
@@ -183,8 +184,14 @@ def parse_args() -> argparse.Namespace:
                              "earlier run's OUT/models) instead of training it")
     parser.add_argument("--data", type=Path, default=Path("/tmp/brass_recognition_bench"),
                         help="where the splits are written as benchmark datasets")
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
-    return parser.parse_args()
+    parser.add_argument("--out", type=Path, default=None,
+                        help="where results go (bench/results, bench/results/ycb for the "
+                             "YCB-derived library)")
+    args = parser.parse_args()
+    if args.out is None:
+        results = Path(__file__).parent / "results"
+        args.out = results if args.library == "scans" else results / args.library
+    return args
 
 
 def run_json(run: MethodRun) -> dict[str, Any]:
@@ -213,8 +220,9 @@ def main() -> None:
                  f"({args.library} library) in "
                  f"{time.perf_counter() - start:.0f} s")
 
-    common: dict[str, Any] = ({"labels": tuple(labels), "imposters": imposters}
-                              if args.library == "ycb" else {"library_size": len(labels)})
+    common: dict[str, Any] = {"library_size": len(labels)}
+    if args.library == "ycb":
+        common.update(labels=tuple(labels), imposters=imposters)
     common["width"] = args.width
     splits = {"single": SplitConfig(split="challenge", scenes=args.single_scenes or args.scenes,
                                     seed=args.seed + 1000, min_objects=1, max_objects=1,

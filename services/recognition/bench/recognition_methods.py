@@ -115,8 +115,9 @@ class BaselineMethod:
 
 
 class _RememberingRecognizer(Recognizer):
-    """A recognizer whose segmentation and cluster scores are looked up in ``memo`` (shared
-    by the recognizers of one sweep, emptied per scene) before they are computed."""
+    """A recognizer whose segmentation, cluster scores, refined poses and unexplained pixels
+    are looked up in ``memo`` (shared by the recognizers of one sweep, emptied per scene)
+    before they are computed."""
 
     def __init__(self, library: ModelLibrary, config: DetectionConfig,
                  memo: dict[Any, Any]) -> None:
@@ -145,7 +146,6 @@ class _RememberingRecognizer(Recognizer):
             self.memo[key] = super().refine_pose(scene, obj, pose, mask)
         return self.memo[key]  # type: ignore[no-any-return]
 
-
     def unexplained(self, scene: SceneArrays, accepted: list[Any],
                     min_points: int) -> list[np.ndarray]:
         key = ("unexplained", min_points, tuple((h.obj, h.pose.tobytes(), _mask_key(h.mask))
@@ -165,6 +165,8 @@ def recognizer_sweep(library: ModelLibrary, config: DetectionConfig) -> Threshol
     (no verification) the ratio test."""
     consistency = ThresholdSweep.around("consistency_min_fraction", CONSISTENCY_FRACTIONS,
                                         config.consistency_min_fraction)
+    if not config.scene_consistency:     # nothing reads the share: no grid of ties
+        consistency = ThresholdSweep((), ((),), ())
     if config.blending:
         assert library.blending is not None
         key = WITH_META if config.metafeatures else WITHOUT_META
@@ -193,8 +195,9 @@ class RecognizerMethod:
         self.sweep_spec = recognizer_sweep(library, config)
         remembered = set(self.sweep_spec.parameters) - DECISION_ONLY
         if remembered:
-            raise ValueError(f"cannot sweep {sorted(remembered)}: segmentation and cluster "
-                             f"scores are remembered across a sweep, and they may depend on it")
+            raise ValueError(f"cannot sweep {sorted(remembered)}: segmentation, cluster "
+                             f"scores, refined poses and unexplained pixels are remembered "
+                             f"across a sweep, and they may depend on it")
         self.memo: dict[Any, Any] = {}
         self.fixed = _RememberingRecognizer(library, self._at(config, self.sweep_spec.fixed),
                                             self.memo)

@@ -108,7 +108,7 @@ class DetectionConfig:
     # fully visible marker (0.43 of its points agreeing before, 0.96 after)
     refine_pose: bool = True
     icp_iterations: int = 20
-    icp_max_points: int = 1000        # of the cluster's points, evenly strided
+    icp_max_points: int = 1000        # the cluster's points strided by len // this (< 2x)
     icp_start_m: float = 0.02
     icp_end_m: float = 0.006
     consistency_tolerance: float = 0.02   # m: observed depth this close to the model agrees

@@ -1,5 +1,6 @@
 """RANSAC pose estimation of Algorithm 1: for one candidate object, the rigid transform
-that explains the most query-to-model descriptor correspondences within epsilon_3D."""
+that explains the most query-to-model descriptor correspondences within epsilon_3D; and
+ICP of a declared pose onto its cluster's points."""
 
 from __future__ import annotations
 

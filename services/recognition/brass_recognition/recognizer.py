@@ -1,7 +1,7 @@
 """Detection of Section 2.2.4: segment the table scene, score every candidate object per
 cluster (RANSAC, Algorithm 1; verification, Algorithm 2), declare by the ratio test and
-rules or by multimodal blending, recover from undersegmentation and check the scene for
-consistency (Sections 2.2.4.4-2.2.4.5)."""
+rules or by multimodal blending, refine each declared pose by ICP, recover from
+undersegmentation and check the scene for consistency (Sections 2.2.4.4-2.2.4.5)."""
 
 from __future__ import annotations
 

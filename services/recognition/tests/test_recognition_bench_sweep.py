@@ -56,6 +56,10 @@ def test_the_rules_sweep_the_colour_ratio_with_the_consistency_share():
     spec = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False)).sweep_spec
     assert spec.parameters == ("ratio_color", "consistency_min_fraction")
     assert spec.fixed == (0.6, 0.5) and spec.fixed in spec.values
+    unchecked = RecognizerMethod("rules", tiny_library(), DetectionConfig(
+        blending=False, scene_consistency=False)).sweep_spec
+    assert unchecked.parameters == ("ratio_color",)       # the share would be read by nothing
+    assert unchecked.fixed == (0.6,) and (0.6,) in unchecked.values
     without = RecognizerMethod("nn", tiny_library(),
                                DetectionConfig(blending=False, verification=False)).sweep_spec
     assert without.parameters == ("ratio_nn",)
@@ -111,3 +115,34 @@ def test_a_refined_pose_is_remembered_across_the_sweep(monkeypatch):
     other[0, 0] = True                           # another cluster: refined again
     method.swept[1].refine_pose(scene, 0, pose, other)
     assert len(refined) == 2
+
+
+def test_the_unexplained_pixels_of_a_set_of_objects_are_remembered_across_the_sweep(
+        monkeypatch):
+    from brass_recognition.recognizer import Recognizer, _Hypothesis
+
+    from .test_recognition_errors import black_table_scene
+
+    calls: list[int] = []
+    original = Recognizer.unexplained
+
+    def counted(self, scene, accepted, min_points):  # type: ignore[no-untyped-def]
+        calls.append(len(accepted))
+        return original(self, scene, accepted, min_points)
+
+    monkeypatch.setattr(Recognizer, "unexplained", counted)
+    method = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
+    scene = black_table_scene(0.6)
+    mask = np.zeros((K.height, K.width), bool)
+    mask[10:20, 10:20] = True
+    pose = np.eye(4)
+    pose[2, 3] = 0.6
+    accepted = [_Hypothesis(0, pose, 1.0, 1.0, mask)]
+    first = method.fixed.unexplained(scene, accepted, 20)
+    again = [_Hypothesis(0, pose.copy(), 2.0, 3.0, mask.copy())]   # same object, pose, pixels
+    assert method.swept[0].unexplained(scene, again, 20) is first
+    assert calls == [1]
+    moved = pose.copy()
+    moved[0, 3] = 0.01
+    method.swept[1].unexplained(scene, [_Hypothesis(0, moved, 1.0, 1.0, mask)], 20)
+    assert calls == [1, 1]

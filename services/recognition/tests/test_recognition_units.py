@@ -11,7 +11,7 @@ from brass_recognition.config import DetectionConfig, FeatureConfig
 from brass_recognition.errors import RecognitionInputError
 from brass_recognition.features import DenseSift, cell_pixels
 from brass_recognition.geometry import transform, voxel_groups
-from brass_recognition.model import Blending, FeatureModel
+from brass_recognition.model import Blending, FeatureModel, ModelLibrary, ObjectModel
 from brass_recognition.pose import icp_to_cluster, ransac_pose
 from brass_recognition.recognizer import Recognizer
 from brass_recognition.timing import StepTimes
@@ -132,7 +132,59 @@ def test_icp_pulls_a_pose_a_centimetre_off_onto_the_visible_side_of_the_object()
     assert np.degrees(np.arccos(np.clip(cosine, -1, 1))) < 1.0
 
 
-def test_a_pose_is_kept_as_it_was_where_the_cluster_has_too_few_points():
+def plate_library() -> ModelLibrary:
+    """One object: a 10 cm square plate, its surface points 2 mm apart in its z = 0 plane."""
+    grid = np.arange(-0.05, 0.05, 0.002)
+    x, y = np.meshgrid(grid, grid)
+    points = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)]).astype(np.float32)
+    n = len(points)
+    features = {"sift": FeatureModel(points, np.zeros((n, 128), np.float32)),
+                "color": FeatureModel(points, np.zeros((n, 3), np.float32)),
+                "shape": FeatureModel(points, np.zeros((n, 60), np.float32)),
+                "keypoint": FeatureModel(points[:10], np.zeros((10, 128), np.float32))}
+    plate = ObjectModel("plate", points, np.array([[0, 1, 2]], np.int32), points, features,
+                        400, 0.14)
+    return ModelLibrary([plate], FeatureConfig())
+
+
+def tilted_plate_in_front_of_the_table() -> tuple[np.ndarray, np.ndarray]:
+    """A pose 1.5 cm in front of the table (0.6 m away) and tilted by 5 degrees, and the
+    cluster under it."""
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("x", 5, degrees=True).as_matrix()
+    pose[2, 3] = 0.6 - 0.015
+    mask = np.zeros((48, 64), bool)
+    mask[19:29, 27:37] = True                      # about 10 cm square at 0.6 m
+    return pose, mask
+
+
+def test_refining_lays_a_plate_posed_in_front_of_the_table_onto_it():
+    recognizer = Recognizer(plate_library(), config=DetectionConfig(blending=False))
+    pose, mask = tilted_plate_in_front_of_the_table()
+    refined = recognizer.refine_pose(black_table_scene(0.6), 0, pose, mask)
+    assert abs(refined[2, 3] - 0.6) < 0.002
+    tilt = np.degrees(np.arccos(min(1.0, abs(refined[:3, 2] @ [0, 0, 1]))))
+    assert tilt < 1.0
+
+
+def test_a_refinement_the_observed_depth_agrees_with_less_is_not_taken(monkeypatch):
+    import brass_recognition.recognizer as recognizer_module
+
+    floating = np.eye(4)
+    floating[2, 3] = 0.4                           # the camera sees the table through it
+    monkeypatch.setattr(recognizer_module, "icp_to_cluster", lambda *args: floating)
+    recognizer = Recognizer(plate_library(), config=DetectionConfig(blending=False))
+    pose, mask = tilted_plate_in_front_of_the_table()
+    assert recognizer.refine_pose(black_table_scene(0.6), 0, pose, mask) is pose
+
+
+def test_a_pose_is_kept_as_it_was_where_the_cluster_has_too_few_points(monkeypatch):
+    import brass_recognition.recognizer as recognizer_module
+
+    def refused(*args: object) -> np.ndarray:
+        raise AssertionError("ICP on 3 points")
+
+    monkeypatch.setattr(recognizer_module, "icp_to_cluster", refused)
     recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
     scene = black_table_scene(0.6)
     mask = np.zeros((48, 64), bool)
