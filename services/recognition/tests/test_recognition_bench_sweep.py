@@ -89,19 +89,25 @@ def test_blending_sweeps_its_threshold_and_the_colour_ratio_together():
     assert method.memo == {}                    # ...and forgotten before the next one
 
 
-def test_a_refined_pose_is_remembered_across_the_sweep(monkeypatch):
+def calls_of(monkeypatch: pytest.MonkeyPatch, name: str) -> list[tuple[object, ...]]:
+    """The arguments of every call of ``Recognizer.<name>`` from now on."""
     from brass_recognition.recognizer import Recognizer
 
+    calls: list[tuple[object, ...]] = []
+    original = getattr(Recognizer, name)
+
+    def counted(self, *args):  # type: ignore[no-untyped-def]
+        calls.append(args)
+        return original(self, *args)
+
+    monkeypatch.setattr(Recognizer, name, counted)
+    return calls
+
+
+def test_a_refined_pose_is_remembered_across_the_sweep(monkeypatch):
     from .test_recognition_errors import black_table_scene
 
-    refined: list[int] = []
-    original = Recognizer.refine_pose
-
-    def counted(self, scene, obj, pose, mask):  # type: ignore[no-untyped-def]
-        refined.append(obj)
-        return original(self, scene, obj, pose, mask)
-
-    monkeypatch.setattr(Recognizer, "refine_pose", counted)
+    refined = calls_of(monkeypatch, "refine_pose")
     method = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
     scene = black_table_scene(0.6)
     mask = np.zeros((K.height, K.width), bool)
@@ -119,18 +125,11 @@ def test_a_refined_pose_is_remembered_across_the_sweep(monkeypatch):
 
 def test_the_unexplained_pixels_of_a_set_of_objects_are_remembered_across_the_sweep(
         monkeypatch):
-    from brass_recognition.recognizer import Recognizer, _Hypothesis
+    from brass_recognition.recognizer import _Hypothesis
 
     from .test_recognition_errors import black_table_scene
 
-    calls: list[int] = []
-    original = Recognizer.unexplained
-
-    def counted(self, scene, accepted, min_points):  # type: ignore[no-untyped-def]
-        calls.append(len(accepted))
-        return original(self, scene, accepted, min_points)
-
-    monkeypatch.setattr(Recognizer, "unexplained", counted)
+    calls = calls_of(monkeypatch, "unexplained")
     method = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
     scene = black_table_scene(0.6)
     mask = np.zeros((K.height, K.width), bool)
@@ -141,8 +140,8 @@ def test_the_unexplained_pixels_of_a_set_of_objects_are_remembered_across_the_sw
     first = method.fixed.unexplained(scene, accepted, 20)
     again = [_Hypothesis(0, pose.copy(), 2.0, 3.0, mask.copy())]   # same object, pose, pixels
     assert method.swept[0].unexplained(scene, again, 20) is first
-    assert calls == [1]
+    assert len(calls) == 1
     moved = pose.copy()
     moved[0, 3] = 0.01
     method.swept[1].unexplained(scene, [_Hypothesis(0, moved, 1.0, 1.0, mask)], 20)
-    assert calls == [1, 1]
+    assert len(calls) == 2
