@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -104,16 +105,23 @@ def calls_of(monkeypatch: pytest.MonkeyPatch, name: str) -> list[tuple[object, .
     return calls
 
 
-def test_a_refined_pose_is_remembered_across_the_sweep(monkeypatch):
+def rules_on_one_cluster(depth: float) -> tuple[RecognizerMethod, Any, np.ndarray,
+                                                np.ndarray]:
+    """A rules method over the empty table scene, a 10 × 10 px cluster and a pose ``depth``
+    metres in front of the camera."""
     from .test_recognition_errors import black_table_scene
 
-    refined = calls_of(monkeypatch, "refine_pose")
     method = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
-    scene = black_table_scene(0.6)
     mask = np.zeros((K.height, K.width), bool)
     mask[10:20, 10:20] = True
     pose = np.eye(4)
-    pose[2, 3] = 0.57
+    pose[2, 3] = depth
+    return method, black_table_scene(0.6), mask, pose
+
+
+def test_a_refined_pose_is_remembered_across_the_sweep(monkeypatch):
+    refined = calls_of(monkeypatch, "refine_pose")
+    method, scene, mask, pose = rules_on_one_cluster(0.57)
     first = method.fixed.refine_pose(scene, 0, pose, mask)
     assert method.swept[0].refine_pose(scene, 0, pose.copy(), mask) is first
     assert len(refined) == 1                     # once for the whole sweep
@@ -127,15 +135,8 @@ def test_the_unexplained_pixels_of_a_set_of_objects_are_remembered_across_the_sw
         monkeypatch):
     from brass_recognition.recognizer import _Hypothesis
 
-    from .test_recognition_errors import black_table_scene
-
     calls = calls_of(monkeypatch, "unexplained")
-    method = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
-    scene = black_table_scene(0.6)
-    mask = np.zeros((K.height, K.width), bool)
-    mask[10:20, 10:20] = True
-    pose = np.eye(4)
-    pose[2, 3] = 0.6
+    method, scene, mask, pose = rules_on_one_cluster(0.6)
     accepted = [_Hypothesis(0, pose, 1.0, 1.0, mask)]
     first = method.fixed.unexplained(scene, accepted, 20)
     again = [_Hypothesis(0, pose.copy(), 2.0, 3.0, mask.copy())]   # same object, pose, pixels
