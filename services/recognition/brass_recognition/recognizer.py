@@ -6,7 +6,7 @@ undersegmentation and check the scene for consistency (Sections 2.2.4.4-2.2.4.5)
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -20,7 +20,7 @@ from .model import ModelLibrary
 from .pose import icp_to_cluster, ransac_pose
 from .queries import ClusterQueries, cluster_queries
 from .resting import ClusterOnTable, RestingModel, poses_on
-from .segmentation import Table, cluster_pixels, find_table, object_pixels
+from .segmentation import Table, cluster_pixels, find_table, object_pixels, on_table
 from .timing import StepTimes
 from .verification import verify
 from .views import Camera, check_organized
@@ -57,6 +57,7 @@ class SceneArrays:
     rgb: np.ndarray
     camera: Camera
     gravity: np.ndarray | None
+    table: Plane | None = None      # once segmented: the table (camera frame, normal up)
 
 
 def scene_arrays(cloud: Any) -> SceneArrays:
@@ -288,6 +289,7 @@ class Recognizer:
         scene = scene_arrays(cloud)
         start = time.perf_counter()
         table, masks = self.segment(scene)
+        scene = replace(scene, table=table.plane)
         min_points = self._min_points(scene.camera)
         times.add("Segmentation", start)
         accepted = self._detect_clusters(scene, masks, times, table.plane)
@@ -392,7 +394,10 @@ class Recognizer:
 
     def _supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
         """Of the model points ``pose`` puts in view, the fraction the observed depth
-        agrees with rather than sees through (Section 2.2.4.5)."""
+        agrees with rather than sees through (Section 2.2.4.5). Where the camera sees the
+        table, a model point higher above it than ``consistency_table_height_m`` is seen
+        through even within the depth tolerance: a fatter marker's model laid over a thin
+        one stands a few millimetres out over the table all along its sides."""
         model = self.library.objects[obj]
         cloud = model.cloud[:: max(1, len(model.cloud) // 2000)].astype(np.float64)
         points = transform(pose, cloud)
@@ -400,11 +405,17 @@ class Recognizer:
         uv = np.rint(scene.camera.project(points)).astype(np.int64)
         inside = ((uv[:, 0] >= 0) & (uv[:, 0] < scene.camera.width) & (uv[:, 1] >= 0)
                   & (uv[:, 1] < scene.camera.height))
-        observed = scene.xyz[uv[inside, 1], uv[inside, 0], 2]
-        z = points[inside, 2]
-        known = np.isfinite(observed)
+        observed = scene.xyz[uv[inside, 1], uv[inside, 0]].astype(np.float64)
+        points = points[inside]
+        known = np.isfinite(observed).all(axis=1)
+        observed, points = observed[known], points[known]
         tolerance = self.config.consistency_tolerance
-        agree = np.abs(observed[known] - z[known]) < tolerance
-        through = observed[known] > z[known] + tolerance
+        agree = np.abs(observed[:, 2] - points[:, 2]) < tolerance
+        through = observed[:, 2] > points[:, 2] + tolerance
+        if scene.table is not None:
+            raised = scene.table.distance(points) > self.config.consistency_table_height_m
+            over_table = raised & on_table(observed, scene.table, self.config)
+            agree &= ~over_table
+            through |= over_table
         total = agree.sum() + through.sum()
         return float(agree.sum() / total) if total else 0.0

@@ -71,12 +71,19 @@ def object_pixels(xyz: np.ndarray, table: Table, config: DetectionConfig) -> np.
     """Pixels above the table and over it: higher than the sensor's depth noise (which
     grows with the square of depth) and inside the convex hull of the table's points."""
     with np.errstate(invalid="ignore"):
-        height = xyz @ table.plane.normal + table.plane.offset
+        height = table.plane.distance(xyz)
         depth2 = xyz[..., 2] ** 2
-        above = ((height > config.min_height_m + config.height_noise_per_m2 * depth2)
-                 & (height < config.max_height_m))
+        above = ~on_table(xyz, table.plane, config) & (height < config.max_height_m)
         on_plane = np.abs(height) < config.plane_distance_m + NOISE_PER_M2 * depth2
     return above & _over_table(xyz, table, _largest_region(on_plane), above)
+
+
+def on_table(xyz: np.ndarray, plane: Plane, config: DetectionConfig) -> np.ndarray:
+    """Which points (..., 3) are no higher above ``plane`` than the sensor's depth noise
+    (which grows with the square of depth): the table, or below it, not an object."""
+    with np.errstate(invalid="ignore"):
+        return np.asarray(plane.distance(xyz) <= config.min_height_m
+                          + config.height_noise_per_m2 * xyz[..., 2] ** 2)
 
 
 def _largest_region(mask: np.ndarray) -> np.ndarray:

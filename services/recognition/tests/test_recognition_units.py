@@ -4,13 +4,15 @@ the scene consistency check."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from brass_recognition.blending import ClusterEvidence
 from brass_recognition.config import DetectionConfig, FeatureConfig
 from brass_recognition.errors import RecognitionInputError
 from brass_recognition.features import DenseSift, cell_pixels
-from brass_recognition.geometry import transform, voxel_groups
+from brass_recognition.geometry import Plane, transform, voxel_groups
 from brass_recognition.model import Blending, FeatureModel, ModelLibrary, ObjectModel
 from brass_recognition.pose import icp_to_cluster, ransac_pose
 from brass_recognition.recognizer import Recognizer
@@ -165,6 +167,18 @@ def test_refining_lays_a_plate_posed_in_front_of_the_table_onto_it():
     assert abs(refined[2, 3] - 0.6) < 0.002
     tilt = np.degrees(np.arccos(min(1.0, abs(refined[:3, 2] @ [0, 0, 1]))))
     assert tilt < 1.0
+
+
+def test_a_model_standing_proud_of_where_the_camera_sees_the_table_is_seen_through():
+    recognizer = Recognizer(plate_library(), config=DetectionConfig(blending=False))
+    scene = replace(black_table_scene(0.6), table=Plane(np.array([0.0, 0.0, -1.0]), 0.6, 0))
+    proud, resting = np.eye(4), np.eye(4)
+    proud[2, 3] = 0.6 - 0.01        # 1 cm above the table: within the 2 cm depth tolerance
+    resting[2, 3] = 0.6 - 0.003     # 3 mm: as close as the table's own noise allows
+    assert recognizer._supported(scene, 0, proud) == 0.0
+    assert recognizer._supported(scene, 0, resting) == 1.0
+    # without the table only the depth is compared, and it agrees
+    assert recognizer._supported(replace(scene, table=None), 0, proud) == 1.0
 
 
 def test_a_refinement_the_observed_depth_agrees_with_less_is_not_taken(monkeypatch):
