@@ -10,10 +10,10 @@ and then ``sweep`` at every setting of its grid. The baseline's threshold only d
 finished detections, so its sweep filters one permissive run. The recognizer's thresholds
 act inside detection (they decide which clusters are re-segmented and which duplicates the
 consistency check keeps), so its sweep re-runs detection at every setting, exactly; the
-expensive parts, segmenting the scene, scoring a cluster, refining a declared pose and
-finding the pixels a set of accepted objects leaves unexplained, do not depend on the
-thresholds and are remembered for the scene (``DECISION_ONLY`` names what may be swept),
-so a re-run costs its decisions and the scene consistency check.
+expensive parts, segmenting the scene, scoring a cluster, refining a declared pose, the
+observed depth's support of a pose and finding the pixels a set of accepted objects leaves
+unexplained, do not depend on the thresholds and are remembered for the scene
+(``DECISION_ONLY`` names what may be swept), so a re-run costs its decisions.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ FITNESSES = (0.0, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8)
 BLEND_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
 # the parameters only declaring (Recognizer.decide) and the scene consistency check read:
 # sweeping them leaves what the sweep remembers (segmentation, cluster scores, refined
-# poses, the unexplained pixels of a set of accepted objects) valid
+# poses, a pose's support, the unexplained pixels of a set of accepted objects) valid
 DECISION_ONLY = frozenset({"blend_threshold", "ratio_color", "ratio_nn",
                            "consistency_min_fraction"})
 # the colour ratio swept with it; at 0 a candidate passes with any colour query agreeing
@@ -76,6 +76,12 @@ class ThresholdSweep:
         return cls(first.parameters + second.parameters,
                    tuple(a + b for a in first.values for b in second.values),
                    first.fixed + second.fixed)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The grid's size along each parameter (the settings are its points, flattened
+        with the last parameter varying fastest)."""
+        return tuple(len({v[i] for v in self.values}) for i in range(len(self.parameters)))
 
     @property
     def parameter(self) -> str:
@@ -115,9 +121,9 @@ class BaselineMethod:
 
 
 class _RememberingRecognizer(Recognizer):
-    """A recognizer whose segmentation, cluster scores, refined poses and unexplained pixels
-    are looked up in ``memo`` (shared by the recognizers of one sweep, emptied per scene)
-    before they are computed."""
+    """A recognizer whose segmentation, cluster scores, refined poses, the observed depth's
+    support of a pose and unexplained pixels are looked up in ``memo`` (shared by the
+    recognizers of one sweep, emptied per scene) before they are computed."""
 
     def __init__(self, library: ModelLibrary, config: DetectionConfig,
                  memo: dict[Any, Any]) -> None:
@@ -144,6 +150,12 @@ class _RememberingRecognizer(Recognizer):
         key = ("refined", obj, pose.tobytes(), _mask_key(mask))
         if key not in self.memo:
             self.memo[key] = super().refine_pose(scene, obj, pose, mask)
+        return self.memo[key]  # type: ignore[no-any-return]
+
+    def supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
+        key = ("supported", obj, pose.tobytes())
+        if key not in self.memo:
+            self.memo[key] = super().supported(scene, obj, pose)
         return self.memo[key]  # type: ignore[no-any-return]
 
     def unexplained(self, scene: SceneArrays, accepted: list[Any],

@@ -57,7 +57,8 @@ class MethodRun:
         fewer than two scenes."""
         if len(self.swept) < 2:
             return None
-        return leave_one_scene_out([[_counts(s) for s in row] for row in self.swept])
+        return leave_one_scene_out([[_counts(s) for s in row] for row in self.swept],
+                                   self.sweep.shape)
 
     @property
     def loso_summary(self) -> RecognitionSummary | None:

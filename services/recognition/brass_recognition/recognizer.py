@@ -353,7 +353,7 @@ class Recognizer:
         refined = icp_to_cluster(pose, observed, surface.points.astype(np.float64),
                                  surface.tree, cfg.icp_iterations, cfg.icp_start_m,
                                  cfg.icp_end_m)
-        if self._supported(scene, obj, refined) >= self._supported(scene, obj, pose):
+        if self.supported(scene, obj, refined) >= self.supported(scene, obj, pose):
             return refined
         return pose
 
@@ -379,7 +379,7 @@ class Recognizer:
         marker taken for the black one, is the usual second)."""
         kept: list[_Hypothesis] = []
         for h in sorted(accepted, key=lambda h: -h.verification):
-            if self._supported(scene, h.obj, h.pose) < self.config.consistency_min_fraction:
+            if self.supported(scene, h.obj, h.pose) < self.config.consistency_min_fraction:
                 continue
             if any(k.obj == h.obj and self._same_place(k, h) for k in kept):
                 continue
@@ -392,7 +392,7 @@ class Recognizer:
         gap = np.linalg.norm(kept.pose[:3, 3] - h.pose[:3, 3])
         return bool(gap < 0.5 * self.library.objects[h.obj].diameter)
 
-    def _supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
+    def supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
         """Of the model points ``pose`` puts in view, the fraction the observed depth
         agrees with rather than sees through (Section 2.2.4.5). Where the camera sees the
         table, a model point higher above it than ``consistency_table_height_m`` is seen

@@ -34,19 +34,24 @@ def pooled_f_score(counts: Sequence[DetectionCounts]) -> float:
     return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
 
 
-def leave_one_scene_out(sweep: Sequence[Sequence[DetectionCounts]]) -> list[int]:
+def leave_one_scene_out(sweep: Sequence[Sequence[DetectionCounts]],
+                        shape: tuple[int, ...] | None = None) -> list[int]:
     """For each scene ``i``, the index of the threshold that maximises the pooled F-score of
-    ``sweep[j][t]`` over the scenes ``j != i``. Ties go to the middle of the tied indices
-    (the thresholds are expected in order, and the middle of a plateau is the choice least
-    sensitive to the scenes left out). A grid of two thresholds flattened (the bench's
-    blending threshold x colour ratio, the last varying fastest) is ordered by the first,
-    so its ties go to the middle in the first and may fall at an edge of the second."""
+    ``sweep[j][t]`` over the scenes ``j != i``. Ties go to the middle of the tied settings,
+    the choice least sensitive to the scenes left out: of thresholds in order, the middle
+    of the tied indices; of a grid of several thresholds flattened (``shape``, the last
+    varying fastest: the bench's blending threshold x colour ratio x consistency share),
+    the tied setting nearest the centre of the tied ones, in grid steps along every axis,
+    where the middle of the flattened indices may fall at an edge of the later axes."""
     if len(sweep) < 2:
         raise ValueError(f"leave-one-scene-out needs at least 2 scenes, got {len(sweep)}")
     widths = {len(row) for row in sweep}
     if len(widths) != 1 or 0 in widths:
         raise ValueError("every scene must be swept over the same, non-empty list of "
                          f"thresholds; got {sorted(widths)} thresholds per scene")
+    if shape is not None and int(np.prod(shape)) != widths.pop():
+        raise ValueError(f"a grid of shape {shape} has {int(np.prod(shape))} settings, but "
+                         f"the scenes were swept over {len(sweep[0])}")
     counts = np.array([[(c.true_positives, c.false_positives, c.false_negatives) for c in row]
                        for row in sweep], np.int64)            # (scenes, thresholds, 3)
     total = counts.sum(axis=0)
@@ -58,5 +63,13 @@ def leave_one_scene_out(sweep: Sequence[Sequence[DetectionCounts]]) -> list[int]
         f = np.where(precision + recall > 0,
                      2 * precision * recall / np.maximum(precision + recall, 1e-12), 0.0)
         best = np.flatnonzero(np.isclose(f, f.max(), rtol=0.0, atol=1e-12))
-        chosen.append(int(best[len(best) // 2]))
+        chosen.append(_middle(best, shape))
     return chosen
+
+
+def _middle(tied: np.ndarray, shape: tuple[int, ...] | None) -> int:
+    if shape is None or len(shape) < 2:
+        return int(tied[len(tied) // 2])
+    steps = np.array(np.unravel_index(tied, shape), float).T      # (tied, axes)
+    off_centre = np.linalg.norm(steps - steps.mean(axis=0), axis=1)
+    return int(tied[int(np.argmin(off_centre))])      # the first of equally central ones

@@ -35,6 +35,7 @@ def test_a_product_sweep_holds_every_pair_and_the_fixed_one():
     assert both.values[:3] == ((1.0, 0.0), (1.0, 0.5), (1.0, 0.6))   # the last varies fastest
     assert both.settings((3.0, 0.5)) == {"blend_threshold": 3.0, "ratio_color": 0.5}
     assert both.describe(both.fixed) == "2, 0.6"
+    assert both.shape == (3, 3) and first.shape == (3,)
 
 
 def test_a_product_of_sweeps_over_one_parameter_is_refused():
@@ -129,6 +130,18 @@ def test_a_refined_pose_is_remembered_across_the_sweep(monkeypatch):
     other[0, 0] = True                           # another cluster: refined again
     method.swept[1].refine_pose(scene, 0, pose, other)
     assert len(refined) == 2
+
+
+def test_the_support_of_a_pose_is_remembered_across_the_sweep(monkeypatch):
+    calls = calls_of(monkeypatch, "supported")
+    method, scene, _, pose = rules_on_one_cluster(0.57)
+    first = method.fixed.supported(scene, 0, pose)
+    assert method.swept[0].supported(scene, 0, pose.copy()) == first
+    assert len(calls) == 1                       # once for the whole sweep
+    moved = pose.copy()
+    moved[0, 3] = 0.01                           # another pose: weighed again
+    method.swept[1].supported(scene, 0, moved)
+    assert len(calls) == 2
 
 
 def test_the_unexplained_pixels_of_a_set_of_objects_are_remembered_across_the_sweep(

@@ -51,6 +51,19 @@ def test_ties_go_to_the_middle_of_the_plateau():
     assert leave_one_scene_out(flat) == [2, 2]
 
 
+def test_ties_in_a_grid_go_to_the_middle_of_the_plateau_along_every_axis():
+    # a 2 x 5 grid, flattened with the last axis fastest; the best settings are both rows
+    # of columns 1-3. The middle of their flattened indices (1, 2, 3, 6, 7, 8) is 6, the
+    # plateau's edge in the second threshold; its centre there is column 2.
+    good, bad = DetectionCounts(1, 0, 0), DetectionCounts(0, 0, 1)
+    row = [good if column in (1, 2, 3) else bad for _ in range(2) for column in range(5)]
+    scenes = [row, row, row]
+    assert leave_one_scene_out(scenes) == [6, 6, 6]
+    assert leave_one_scene_out(scenes, shape=(2, 5)) == [2, 2, 2]
+    with pytest.raises(ValueError, match="shape \\(2, 4\\) has 8 settings.*swept over 10"):
+        leave_one_scene_out(scenes, shape=(2, 4))
+
+
 def test_fewer_than_two_scenes_or_ragged_sweeps_are_refused():
     with pytest.raises(ValueError, match="at least 2 scenes"):
         leave_one_scene_out([SWEEP[0]])

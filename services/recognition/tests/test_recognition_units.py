@@ -93,15 +93,15 @@ def test_a_hypothesis_floating_in_front_of_the_table_is_inconsistent():
     on_table, floating = np.eye(4), np.eye(4)
     on_table[2, 3] = 0.6 + 0.03     # the cube's near face on the table surface
     floating[2, 3] = 0.4            # where the camera sees the table through it
-    assert recognizer._supported(scene, 0, on_table) > 0.3
-    assert recognizer._supported(scene, 0, floating) == 0.0
+    assert recognizer.supported(scene, 0, on_table) > 0.3
+    assert recognizer.supported(scene, 0, floating) == 0.0
     # the cube's points lie up to 3 cm from its centre, here 1 cm in front of the table: at
     # a tolerance of 5 mm more of them count as seen through than at the default 2 cm
     near = np.eye(4)
     near[2, 3] = 0.6 - 0.01
     strict = Recognizer(tiny_library(), config=DetectionConfig(blending=False,
                                                                consistency_tolerance=0.005))
-    assert strict._supported(scene, 0, near) < recognizer._supported(scene, 0, near) < 1.0
+    assert strict.supported(scene, 0, near) < recognizer.supported(scene, 0, near) < 1.0
 
 
 def box_surface(n: int, seed: int, half: tuple[float, float, float] = (0.05, 0.03, 0.02)
@@ -175,10 +175,10 @@ def test_a_model_standing_proud_of_where_the_camera_sees_the_table_is_seen_throu
     proud, resting = np.eye(4), np.eye(4)
     proud[2, 3] = 0.6 - 0.01        # 1 cm above the table: within the 2 cm depth tolerance
     resting[2, 3] = 0.6 - 0.003     # 3 mm: as close as the table's own noise allows
-    assert recognizer._supported(scene, 0, proud) == 0.0
-    assert recognizer._supported(scene, 0, resting) == 1.0
+    assert recognizer.supported(scene, 0, proud) == 0.0
+    assert recognizer.supported(scene, 0, resting) == 1.0
     # without the table only the depth is compared, and it agrees
-    assert recognizer._supported(replace(scene, table=None), 0, proud) == 1.0
+    assert recognizer.supported(replace(scene, table=None), 0, proud) == 1.0
 
 
 def test_a_refinement_the_observed_depth_agrees_with_less_is_not_taken(monkeypatch):
