@@ -234,7 +234,9 @@ class FpfhBaseline:
         return max(runs, key=lambda run: (run[0], -run[1]))
 
     def detect(self, cloud: PointCloud) -> list[BaselineDetection]:
-        o3d.utility.random.seed(self.config.seed)   # RANSAC: the same answer every time
+        # seeded, but Open3D's feature RANSAC runs on several threads: a run's answers
+        # still vary a little from the one before (single-object F 0.85-0.95 in 3 runs)
+        o3d.utility.random.seed(self.config.seed)
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
             return self._detect(cloud)
 
