@@ -63,6 +63,12 @@ class ThresholdSweep:
     values: tuple[tuple[float, ...], ...]
     fixed: tuple[float, ...]
 
+    def __post_init__(self) -> None:
+        if len(self.values) != int(np.prod(self.shape)):
+            raise ValueError(f"a sweep over {self.parameters} must hold every combination of "
+                             f"its values ({' x '.join(map(str, self.shape))}), got "
+                             f"{len(self.values)} settings")
+
     @classmethod
     def around(cls, parameter: str, grid: tuple[float, ...], fixed: float) -> ThresholdSweep:
         return cls((parameter,), tuple((v,) for v in sorted({*grid, fixed})), (fixed,))
@@ -153,7 +159,7 @@ class _RememberingRecognizer(Recognizer):
         return self.memo[key]  # type: ignore[no-any-return]
 
     def supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
-        key = ("supported", obj, pose.tobytes())
+        key = ("supported", obj, pose.tobytes(), scene.table is None)
         if key not in self.memo:
             self.memo[key] = super().supported(scene, obj, pose)
         return self.memo[key]  # type: ignore[no-any-return]
@@ -208,8 +214,8 @@ class RecognizerMethod:
         remembered = set(self.sweep_spec.parameters) - DECISION_ONLY
         if remembered:
             raise ValueError(f"cannot sweep {sorted(remembered)}: segmentation, cluster "
-                             f"scores, refined poses and unexplained pixels are remembered "
-                             f"across a sweep, and they may depend on it")
+                             f"scores, refined poses, their support and unexplained pixels "
+                             f"are remembered across a sweep, and they may depend on it")
         self.memo: dict[Any, Any] = {}
         self.fixed = _RememberingRecognizer(library, self._at(config, self.sweep_spec.fixed),
                                             self.memo)

@@ -139,12 +139,12 @@ class Recognizer:
             raw.append([hypothesis.inliers, 0, 0, 0])
         start = times.add("RANSAC pose estimation", start)
         alternatives: list[list[np.ndarray]] = [[] for _ in objects]
-        on_table = ClusterOnTable.of(table, q.color.points) if resting and table else None
-        if on_table is not None:
+        standing = ClusterOnTable.of(table, q.color.points) if resting and table else None
+        if standing is not None:
             for row, obj in enumerate(objects):
                 model = self.resting[obj]
                 if model is not None:
-                    alternatives[row] = [p for p, _ in poses_on(model, on_table)]
+                    alternatives[row] = [p for p, _ in poses_on(model, standing)]
             start = times.add("Resting poses", start)
         if cfg.verification:
             for row, obj in enumerate(objects):

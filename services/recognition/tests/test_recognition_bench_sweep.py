@@ -38,6 +38,27 @@ def test_a_product_sweep_holds_every_pair_and_the_fixed_one():
     assert both.shape == (3, 3) and first.shape == (3,)
 
 
+def test_a_sweep_missing_a_combination_of_its_values_is_refused():
+    with pytest.raises(ValueError, match="every combination of its values \\(2 x 2\\), got 3"):
+        ThresholdSweep(("blend_threshold", "ratio_color"), ((0.0, 0.4), (0.0, 0.5), (1.0, 0.4)),
+                       (0.0, 0.4))
+
+
+def test_a_runs_leave_one_scene_out_choice_takes_the_middle_along_every_threshold():
+    from recognition_runs import MethodRun
+
+    from brass_datasets.recognition_metrics import SceneScore
+
+    sweep = ThresholdSweep.product(ThresholdSweep.around("blend_threshold", (0.0,), 1.0),
+                                   ThresholdSweep.around("ratio_color", (0.0, 0.2, 0.4, 0.6),
+                                                         0.8))
+    good, bad = SceneScore(true_positives=1), SceneScore(false_negatives=1)
+    row = [good if ratio in (0.2, 0.4, 0.6) else bad for _, ratio in sweep.values]
+    run = MethodRun("rules", "challenge", sweep, swept=[row, row, row])
+    # the flattened middle of the plateau would be (1.0, 0.2), an edge of the colour ratio's
+    assert run.loso_values == [(0.0, 0.4)] * 3
+
+
 def test_a_product_of_sweeps_over_one_parameter_is_refused():
     sweep = ThresholdSweep.around("ratio_color", (0.4,), 0.6)
     with pytest.raises(ValueError, match="distinct parameters"):
@@ -78,6 +99,7 @@ def test_blending_sweeps_its_threshold_and_the_colour_ratio_together():
     assert {ratio for _, ratio, _ in spec.values} == {*BLEND_COLOUR_RATIOS, 0.6}
     assert {share for _, _, share in spec.values} == set(CONSISTENCY_FRACTIONS)
     assert len(spec.values) == 8 * len(BLEND_COLOUR_RATIOS) * len(CONSISTENCY_FRACTIONS)
+    assert spec.shape == (8, len(BLEND_COLOUR_RATIOS), len(CONSISTENCY_FRACTIONS))
     assert [(r.config.blend_threshold, r.config.ratio_color, r.config.consistency_min_fraction)
             for r in method.swept] == list(spec.values)
     # an empty table: nothing at the fixed setting nor at any other

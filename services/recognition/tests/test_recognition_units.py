@@ -181,6 +181,27 @@ def test_a_model_standing_proud_of_where_the_camera_sees_the_table_is_seen_throu
     assert recognizer.supported(replace(scene, table=None), 0, proud) == 1.0
 
 
+def test_detection_hands_its_table_to_refinement_and_the_consistency_check(monkeypatch):
+    import brass
+
+    from .test_recognition_errors import table_cloud
+
+    seen: list[object] = []
+    for name in ("_detect_clusters", "_consistent"):     # the first refines declared poses
+        def spy(self, scene, *args, _original=getattr(Recognizer, name)):  # type: ignore[no-untyped-def]
+            seen.append(scene.table)
+            return _original(self, scene, *args)
+
+        monkeypatch.setattr(Recognizer, name, spy)
+    recognizer = Recognizer(plate_library(), config=DetectionConfig(blending=False))
+    cloud = brass.PointCloud(table_cloud(), rgb=np.zeros((48, 64, 3), np.uint8), intrinsics=K,
+                             gravity=[0.0, 0.0, 1.0])
+    assert recognizer.detect(cloud) == []
+    assert len(seen) == 2 and all(isinstance(table, Plane) for table in seen)
+    for table in seen:                                     # the table 0.6 m away, normal up
+        assert abs(table.distance(np.array([0.0, 0.0, 0.59])) - 0.01) < 1e-3
+
+
 def test_a_refinement_the_observed_depth_agrees_with_less_is_not_taken(monkeypatch):
     import brass_recognition.recognizer as recognizer_module
 
