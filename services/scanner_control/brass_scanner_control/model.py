@@ -232,8 +232,10 @@ def poisson_mesh(samples: np.ndarray, normals: np.ndarray, points: np.ndarray,
         normals = np.concatenate([normals, np.tile([0.0, 0.0, -1.0], (len(face), 1))])
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(samples))
     cloud.normals = o3d.utility.Vector3dVector(normals)
+    # one thread: Open3D's multi-threaded Poisson now and then crashes the process with a
+    # segmentation fault on a loaded machine (isl-org/Open3D issues 6828, 7229)
     mesh, density_vector = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-        cloud, depth=params.poisson_depth)
+        cloud, depth=params.poisson_depth, n_threads=1)
     density = np.asarray(density_vector)
     # Low density marks surface Poisson invented far from the points. Below the lowest
     # observed point every vertex is invented, from the contact face: trimming there would
