@@ -72,18 +72,21 @@ def object_pixels(xyz: np.ndarray, table: Table, config: DetectionConfig) -> np.
     grows with the square of depth) and inside the convex hull of the table's points."""
     with np.errstate(invalid="ignore"):
         height = table.plane.distance(xyz)
-        depth2 = xyz[..., 2] ** 2
-        above = ~on_table(xyz, table.plane, config) & (height < config.max_height_m)
-        on_plane = np.abs(height) < config.plane_distance_m + NOISE_PER_M2 * depth2
+        above = (height > table_band(xyz, config)) & (height < config.max_height_m)
+        on_plane = np.abs(height) < config.plane_distance_m + NOISE_PER_M2 * xyz[..., 2] ** 2
     return above & _over_table(xyz, table, _largest_region(on_plane), above)
 
 
+def table_band(xyz: np.ndarray, config: DetectionConfig) -> np.ndarray:
+    """How high above the table points (..., 3) may be and still be the table: the
+    sensor's depth noise, which grows with the square of depth."""
+    return np.asarray(config.min_height_m + config.height_noise_per_m2 * xyz[..., 2] ** 2)
+
+
 def on_table(xyz: np.ndarray, plane: Plane, config: DetectionConfig) -> np.ndarray:
-    """Which points (..., 3) are no higher above ``plane`` than the sensor's depth noise
-    (which grows with the square of depth): the table, or below it, not an object."""
+    """Which points (..., 3) are the table (or below it), not an object."""
     with np.errstate(invalid="ignore"):
-        return np.asarray(plane.distance(xyz) <= config.min_height_m
-                          + config.height_noise_per_m2 * xyz[..., 2] ** 2)
+        return np.asarray(plane.distance(xyz) <= table_band(xyz, config))
 
 
 def _largest_region(mask: np.ndarray) -> np.ndarray:
