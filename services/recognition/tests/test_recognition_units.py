@@ -181,6 +181,18 @@ def test_a_model_standing_proud_of_where_the_camera_sees_the_table_is_seen_throu
     assert recognizer.supported(replace(scene, table=None), 0, proud) == 1.0
 
 
+def test_a_model_point_is_seen_through_only_when_it_stands_proud_of_the_point_seen():
+    recognizer = Recognizer(plate_library(), config=DetectionConfig(blending=False))
+    # the camera sees the table 4 mm above the fitted plane, still within the table's band
+    # (4.7 mm at 0.6 m): a plate 5 mm above what is seen agrees, 7 mm above is seen through
+    scene = replace(black_table_scene(0.6), table=Plane(np.array([0.0, 0.0, -1.0]), 0.604, 0))
+    low, high = np.eye(4), np.eye(4)
+    low[2, 3] = 0.6 - 0.005         # 9 mm above the plane
+    high[2, 3] = 0.6 - 0.007        # 11 mm
+    assert recognizer.supported(scene, 0, low) == 1.0
+    assert recognizer.supported(scene, 0, high) == 0.0
+
+
 def test_detection_hands_its_table_to_refinement_and_the_consistency_check(monkeypatch):
     import brass
 
