@@ -112,10 +112,10 @@ class DetectionConfig:
     icp_start_m: float = 0.02
     icp_end_m: float = 0.006
     consistency_tolerance: float = 0.02   # m: observed depth this close to the model agrees
-    # a model point this high above the point the camera sees, where that point is the
-    # table, is seen through: at the 2 cm depth tolerance a large marker's model laid over
-    # the thinner small marker had 0.98 of its points agreeing, 0.68 with this (true
-    # markers 0.89-0.98)
+    # a model point this high above the table (or above the table's noise band there, if
+    # higher), where the camera sees the table, is seen through: at the 2 cm depth
+    # tolerance a large marker's model laid over the thinner small marker had 0.98 of its
+    # points agreeing, 0.68 with this (true markers 0.89-0.98)
     consistency_table_height_m: float = 0.006
     one_per_instance: bool = True     # each library model is one physical object
     keypoint_queries: bool = False    # sparse SIFT keypoints instead of the dense grid

@@ -20,7 +20,14 @@ from .model import ModelLibrary
 from .pose import icp_to_cluster, ransac_pose
 from .queries import ClusterQueries, cluster_queries
 from .resting import ClusterOnTable, RestingModel, poses_on
-from .segmentation import Table, cluster_pixels, find_table, object_pixels, on_table
+from .segmentation import (
+    Table,
+    cluster_pixels,
+    find_table,
+    object_pixels,
+    on_table,
+    table_band,
+)
 from .timing import StepTimes
 from .verification import verify
 from .views import Camera, check_organized
@@ -395,9 +402,10 @@ class Recognizer:
     def supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
         """Of the model points ``pose`` puts in view, the fraction the observed depth
         agrees with rather than sees through (Section 2.2.4.5). Where the camera sees the
-        table, a model point higher than ``consistency_table_height_m`` above the point seen
-        is seen through even within the depth tolerance: a fatter marker's model laid over a thin
-        one stands a few millimetres out over the table all along its sides."""
+        table, a model point higher above it than ``consistency_table_height_m`` (or the
+        table's noise band there, if higher) is seen through even within the depth
+        tolerance: a fatter marker's model laid over a thin one stands a few millimetres
+        out over the table all along its sides."""
         model = self.library.objects[obj]
         cloud = model.cloud[:: max(1, len(model.cloud) // 2000)].astype(np.float64)
         points = transform(pose, cloud)
@@ -413,12 +421,11 @@ class Recognizer:
         agree = np.abs(observed[:, 2] - points[:, 2]) < tolerance
         through = observed[:, 2] > points[:, 2] + tolerance
         if scene.table is not None:
-            # above the observed point, not the plane: what counts as table rises with the
-            # depth noise (6.9 mm at 1.2 m), and a thin object's low edge seen there is no
-            # reason to call its own model point 6-7 mm up seen through
-            seen_height = np.maximum(scene.table.distance(observed), 0.0)
-            raised = (scene.table.distance(points) - seen_height
-                      > self.config.consistency_table_height_m)
+            # what counts as table rises with the depth noise (6.9 mm at 1.2 m): where a
+            # thin object's own low edge is seen as table, its model points no higher than
+            # that band are no sign of seeing through
+            raised = scene.table.distance(points) > np.maximum(
+                self.config.consistency_table_height_m, table_band(points, self.config))
             over_table = raised & on_table(observed, scene.table, self.config)
             agree &= ~over_table
             through |= over_table

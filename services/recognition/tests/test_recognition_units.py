@@ -181,14 +181,15 @@ def test_a_model_standing_proud_of_where_the_camera_sees_the_table_is_seen_throu
     assert recognizer.supported(replace(scene, table=None), 0, proud) == 1.0
 
 
-def test_a_model_point_is_seen_through_only_when_it_stands_proud_of_the_point_seen():
+def test_far_away_a_model_point_must_stand_above_the_tables_noise_band_to_be_seen_through():
     recognizer = Recognizer(plate_library(), config=DetectionConfig(blending=False))
-    # the camera sees the table 4 mm above the fitted plane, still within the table's band
-    # (4.7 mm at 0.6 m): a plate 5 mm above what is seen agrees, 7 mm above is seen through
-    scene = replace(black_table_scene(0.6), table=Plane(np.array([0.0, 0.0, -1.0]), 0.604, 0))
+    # at 1.5 m what counts as table reaches 8.5 mm above the plane (0.004 + 0.002 z^2): a
+    # thin object's low edge seen there is table, and its model 7.5 mm up no sign of seeing
+    # through; 1.2 cm up is
+    scene = replace(black_table_scene(1.5), table=Plane(np.array([0.0, 0.0, -1.0]), 1.5, 0))
     low, high = np.eye(4), np.eye(4)
-    low[2, 3] = 0.6 - 0.005         # 9 mm above the plane
-    high[2, 3] = 0.6 - 0.007        # 11 mm
+    low[2, 3] = 1.5 - 0.0075
+    high[2, 3] = 1.5 - 0.012
     assert recognizer.supported(scene, 0, low) == 1.0
     assert recognizer.supported(scene, 0, high) == 0.0
 
