@@ -49,7 +49,7 @@ def leave_one_scene_out(sweep: Sequence[Sequence[DetectionCounts]],
     if len(widths) != 1 or 0 in widths:
         raise ValueError("every scene must be swept over the same, non-empty list of "
                          f"thresholds; got {sorted(widths)} thresholds per scene")
-    if shape is not None and int(np.prod(shape)) != widths.pop():
+    if shape is not None and int(np.prod(shape)) != len(sweep[0]):
         raise ValueError(f"a grid of shape {shape} has {int(np.prod(shape))} settings, but "
                          f"the scenes were swept over {len(sweep[0])}")
     counts = np.array([[(c.true_positives, c.false_positives, c.false_negatives) for c in row]
