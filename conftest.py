@@ -29,9 +29,11 @@ TESTS = ROOT / "tests"
 EXAMPLES = ROOT / "examples"
 
 
-def wait_for(condition: Callable[[], Any], timeout_s: float = 30.0, interval_s: float = 0.05,
-             what: str = "condition") -> Any:
-    """Poll ``condition`` until it returns something truthy, or fail after ``timeout_s``."""
+def wait_for(condition: Callable[[], Any], timeout_s: float = 30.0, *,
+             interval_s: float = 0.05, what: str = "condition") -> Any:
+    """Poll ``condition`` until it returns something truthy, or fail after ``timeout_s``.
+    ``interval_s`` and ``what`` are keyword-only: a description passed third would be
+    taken for the interval and fail only when the condition is not met at once."""
     deadline = time.monotonic() + timeout_s
     while True:
         value = condition()

@@ -198,7 +198,7 @@ def test_a_reply_a_slow_client_has_not_read_is_not_written_over_by_the_next_call
                       f"content-length: {len(body)}\r\n\r\n").encode() + body)
         # Answered (and the response handed to the server) before anything is read:
         wait_for(lambda: _answered(echo, "echo_cloud") > before, 60,
-                 "the gateway to answer the slow client's call")
+                 what="the gateway to answer the slow client's call")
         assert service.echo_cloud(fast, "fast")[0] == fast
         reader = conn.makefile("rb")
         assert reader.readline().startswith(b"HTTP/1.1 200")
