@@ -14,7 +14,10 @@ class FeatureConfig:
 
     sift_cell_m: float = 0.011        # SIFT spatial bin in metres (4x4 bins per descriptor)
     sift_min_contrast: float = 0.004  # below this gradient energy a SIFT window is textureless
-    color_lightness_weight: float = 0.5  # L* counts half: lighting changes move it most
+    # L* counts a quarter: twice the light takes a mid grey's L* from 50 to 66, 4 once
+    # weighted (a* and b* are read at a fixed luminance, features.color_of: they stay)
+    color_lightness_weight: float = 0.25
+    color_dark_luminance: float = 0.01   # linear luminance below which a* and b* fade to grey
     shape_bins_r: int = 5
     shape_bins_theta: int = 12
     shape_radius_m: float = 0.06      # the shape context reaches this far on the object

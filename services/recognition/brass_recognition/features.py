@@ -95,11 +95,36 @@ def cell_pixels(depth: np.ndarray, fx: float, config: FeatureConfig) -> np.ndarr
     return fx * config.sift_cell_m / np.maximum(depth, 0.05)
 
 
-def lab_of(rgb: np.ndarray, config: FeatureConfig) -> np.ndarray:
-    """L*a*b* per pixel (H, W, 3) float32, with L* weighted for lighting robustness."""
-    lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
-    lab[..., 0] = lab[..., 0] * np.float32(config.color_lightness_weight)
-    return lab
+# linear sRGB -> CIE XYZ (D65), rows X, Y, Z; the white point is where (1, 1, 1) lands
+_XYZ_FROM_RGB = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722],
+                          [0.0193, 0.1192, 0.9505]])
+_WHITE = _XYZ_FROM_RGB.sum(axis=1)
+_REFERENCE_LUMINANCE = 0.18     # mid grey: where a* and b* are read
+
+
+def _lab_f(t: np.ndarray) -> np.ndarray:
+    delta = 6.0 / 29.0
+    return np.where(t > delta ** 3, np.cbrt(t), t / (3 * delta ** 2) + 4.0 / 29.0)
+
+
+def color_of(rgb: np.ndarray, config: FeatureConfig) -> np.ndarray:
+    """The colour descriptor per pixel (..., 3) float32: L* multiplied by
+    ``color_lightness_weight``, then the a* and b* that the pixel's colour has when scaled
+    to a fixed luminance. A brighter or dimmer light, or a face turned from it, scales the
+    linear RGB by one factor, which moves L* and, in plain L*a*b*, a* and b* with it (a red
+    at half the light: a* 65 -> 38); at a fixed luminance they stay put. Darker than
+    ``color_dark_luminance`` a pixel's chromaticity is mostly sensor noise, so its a* and
+    b* fade towards grey."""
+    srgb = np.asarray(rgb, np.float64) / 255.0
+    linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+    xyz = linear @ _XYZ_FROM_RGB.T / _WHITE
+    luminance = xyz[..., 1]
+    lightness = 116.0 * _lab_f(luminance) - 16.0
+    f = _lab_f(xyz * (_REFERENCE_LUMINANCE / np.maximum(luminance, 1e-6))[..., None])
+    fade = np.minimum(1.0, luminance / config.color_dark_luminance)
+    return np.stack([config.color_lightness_weight * lightness,
+                     500.0 * (f[..., 0] - f[..., 1]) * fade,
+                     200.0 * (f[..., 1] - f[..., 2]) * fade], axis=-1).astype(np.float32)
 
 
 def keypoint_pixels(gray: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

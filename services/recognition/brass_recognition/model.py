@@ -24,7 +24,7 @@ from .config import FeatureConfig
 from .errors import ModelLibraryError
 
 FORMAT = "brass-recognition-models"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 LIBRARY_FILE = "library.json"
 OBJECT_FILE = "model.json"
 MODALITIES = ("sift", "color", "shape", "keypoint")

@@ -15,10 +15,10 @@ from .config import DetectionConfig, FeatureConfig
 from .features import (
     DenseSift,
     cell_pixels,
+    color_of,
     edge_points,
     gray_of,
     keypoint_pixels,
-    lab_of,
     shape_context,
 )
 from .geometry import voxel_count
@@ -80,8 +80,8 @@ def cluster_queries(rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray, fx: floa
     start = times.add("Feature extraction, SIFT", start)
     c_rows, c_cols = _grid(local_mask, config.pixels(config.color_stride_px, width),
                             grid_offset)
-    lab = lab_of(crop, features)
-    color_set = QuerySet(points[c_rows, c_cols].astype(np.float64), lab[c_rows, c_cols])
+    color = color_of(crop, features)
+    color_set = QuerySet(points[c_rows, c_cols].astype(np.float64), color[c_rows, c_cols])
     start = times.add("Feature extraction, color", start)
     if config.use_shape:
         edges = edge_points(gray, local_mask, features.shape_edge_step_px)

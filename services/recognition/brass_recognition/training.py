@@ -18,10 +18,10 @@ from .errors import RecognitionInputError
 from .features import (
     DenseSift,
     cell_pixels,
+    color_of,
     edge_points,
     gray_of,
     keypoint_pixels,
-    lab_of,
     shape_context,
 )
 from .geometry import invert, transform, voxel_count, voxel_groups
@@ -114,8 +114,8 @@ def view_features(view: ViewLike, hits: np.ndarray, config: TrainingConfig,
     models = {"sift": _downsample(points[rows[textured], cols[textured]], descriptors[textured],
                                   config.voxel_m, True)}
     clock.lap("Feature extraction, SIFT")
-    lab = lab_of(crop, features)
-    models["color"] = _downsample(points[rows, cols], lab[rows, cols], config.voxel_m, False)
+    color = color_of(crop, features)
+    models["color"] = _downsample(points[rows, cols], color[rows, cols], config.voxel_m, False)
     clock.lap("Feature extraction, color")
     edges = edge_points(gray, mask, features.shape_edge_step_px)
     shape = shape_context(edges.rows, edges.cols, depth[edges.rows, edges.cols], fx, features)

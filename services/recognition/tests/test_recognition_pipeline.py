@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from brass_recognition.config import DetectionConfig
 from brass_recognition.model import ModelLibrary
-from brass_recognition.recognizer import Recognizer
+from brass_recognition.recognizer import Recognizer, scene_arrays
 from brass_recognition.scenes_layout import compose_scene
 from brass_recognition.scenes_objects import load_scan
 from scipy.spatial import cKDTree
@@ -135,3 +135,30 @@ def test_dense_models_and_queries_find_more_than_sparse_keypoints(library_dir, t
     sparse = Recognizer(library, config=DetectionConfig(blending=False, keypoint_models=True,
                                                         keypoint_queries=True))
     assert _found(dense, table_scenes) > _found(sparse, table_scenes)
+
+
+@pytest.mark.parametrize("intensity, ambient", [(0.45, 0.2), (1.3, 0.5)])
+def test_the_colour_check_holds_in_a_much_dimmer_or_brighter_light(library_dir, monkeypatch,
+                                                                   intensity, ambient):
+    # the training light is ambient 0.4 + diffuse 0.6 at intensity 1; plain L*a*b* moved a*
+    # and b* with the light so far that the true pose failed s^color / |F^color| > r_color
+    from brass_recognition import scenes_layout
+
+    from brass_datasets.render import Lighting
+
+    monkeypatch.setattr(scenes_layout, "random_lighting", lambda rng: Lighting(
+        (0.3, -0.2, -1.0), ambient=ambient, diffuse=1.0 - ambient, intensity=intensity))
+    library = ModelLibrary.load(library_dir)
+    recognizer = Recognizer(library, config=DetectionConfig(blending=False))
+    scene = compose_scene([load_scan("shampoo")], [False], np.random.default_rng(5), width=640)
+    truth = scene.objects[0]
+    cloud = scene_arrays(scene_cloud(scene))
+    table, masks = recognizer.segment(cloud)
+    assert len(masks) == 1
+    scores = recognizer.score_cluster(cloud.rgb, cloud.xyz, masks[0], cloud.camera,
+                                      table=table.plane)
+    row = int(np.flatnonzero(scores.evidence.objects == library.labels.index("shampoo"))[0])
+    assert add_s(scores.poses[row], truth.camera_from_object, truth.model_points) < (
+        0.1 * truth.diameter)
+    colour_share = scores.evidence.raw[row, 2] / scores.evidence.query_counts[1]
+    assert colour_share > DetectionConfig().ratio_color, colour_share

@@ -6,12 +6,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 from brass_recognition.blending import ClusterEvidence
 from brass_recognition.config import DetectionConfig, FeatureConfig
 from brass_recognition.errors import RecognitionInputError
-from brass_recognition.features import DenseSift, cell_pixels
+from brass_recognition.features import DenseSift, cell_pixels, color_of
 from brass_recognition.geometry import Plane, transform, voxel_groups
 from brass_recognition.model import Blending, FeatureModel, ModelLibrary, ObjectModel
 from brass_recognition.pose import icp_to_cluster, ransac_pose
@@ -283,3 +284,40 @@ def test_scoring_a_cluster_records_the_seconds_of_each_stage():
             "Feature extraction, shape", "Metafeatures",
             "RANSAC pose estimation"} <= set(times.steps)
     assert all(seconds >= 0 for seconds in times.steps.values())
+
+
+def _srgb(linear: np.ndarray) -> np.ndarray:
+    encoded = np.where(linear <= 0.0031308, 12.92 * linear,
+                       1.055 * np.power(linear, 1 / 2.4) - 0.055)
+    return np.clip(np.rint(255 * encoded), 0, 255).astype(np.uint8)
+
+
+def test_a_colour_in_a_quarter_or_twice_the_light_keeps_its_chromaticity():
+    rng = np.random.default_rng(0)
+    saturated = np.array([[0.6, 0.09, 0.08], [0.45, 0.4, 0.08], [0.1, 0.35, 0.08],
+                          [0.08, 0.1, 0.5]])       # an apple, a banana, a cup, a marker
+    linear = np.vstack([saturated, rng.uniform(0.08, 0.45, (200, 3))])
+    config, eps = FeatureConfig(), DetectionConfig().epsilon_color
+    base = color_of(_srgb(linear), config)
+    for gain in (0.25, 2.0):
+        lit = color_of(_srgb(gain * linear), config)
+        # (the apple's red clips at twice the light, which moves it a little)
+        assert np.linalg.norm(lit[:, 1:] - base[:, 1:], axis=1).max() < 0.5 * eps
+        # plain L*a*b* moves a* and b* past the colour tolerance
+        plain = [cv2.cvtColor(_srgb(g * linear)[None].astype(np.float32) / 255,
+                              cv2.COLOR_RGB2Lab)[0] for g in (1.0, gain)]
+        moved = np.linalg.norm(plain[1][:, 1:] - plain[0][:, 1:], axis=1)
+        assert moved.max() > eps
+        # only the (weighted) lightness tells the two lights apart
+        assert np.abs(lit[:, 0] - base[:, 0]).mean() > 1.0
+
+
+def test_colours_stay_apart_and_near_black_fades_to_grey():
+    config = FeatureConfig()
+    red, green, grey, black = color_of(np.array(
+        [[200, 30, 30], [30, 160, 30], [128, 128, 128], [4, 0, 1]], np.uint8), config)
+    eps = DetectionConfig().epsilon_color
+    assert np.linalg.norm(red - green) > 5 * eps
+    assert np.linalg.norm(red - grey) > 3 * eps
+    # a pixel of sensor noise in the dark is not a saturated red
+    assert np.linalg.norm(black[1:]) < eps
