@@ -1,6 +1,6 @@
-"""Dense image descriptors of Section 2.2.3: SIFT at any pixel, L*a*b* colour per pixel and
-shape context on depth-scaled edge points, plus SIFT keypoint locations for the sparse
-models of Section 2.3.5.
+"""Dense image descriptors of Section 2.2.3: SIFT at any pixel, colour per pixel (L*, and
+a*, b* at a fixed luminance) and shape context on depth-scaled edge points, plus SIFT
+keypoint locations for the sparse models of Section 2.3.5.
 
 SIFT here is the dense form (as in vlfeat's dsift): gradient orientations soft-binned into
 8 channels, pooled over 4x4 spatial cells with a bilinear (triangular) kernel, Gaussian

@@ -1,7 +1,7 @@
 """Query features of one candidate cluster (Section 2.2.3 at test time): dense SIFT on a
-stride grid (or at SIFT keypoints), L*a*b* colour on a finer grid and shape context on edge
-points, each with the observed 3-D point of its pixel; and the cluster's metafeatures
-(Table 2.2, items 1-3)."""
+stride grid (or at SIFT keypoints), colour (features.color_of) on a finer grid and shape
+context on edge points, each with the observed 3-D point of its pixel; and the cluster's
+metafeatures (Table 2.2, items 1-3)."""
 
 from __future__ import annotations
 
