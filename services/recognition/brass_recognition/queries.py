@@ -80,8 +80,9 @@ def cluster_queries(rgb: np.ndarray, xyz: np.ndarray, mask: np.ndarray, fx: floa
     start = times.add("Feature extraction, SIFT", start)
     c_rows, c_cols = _grid(local_mask, config.pixels(config.color_stride_px, width),
                             grid_offset)
-    color = color_of(crop, features)
-    color_set = QuerySet(points[c_rows, c_cols].astype(np.float64), color[c_rows, c_cols])
+    # per pixel, so only the sampled ones are converted
+    color_set = QuerySet(points[c_rows, c_cols].astype(np.float64),
+                         color_of(crop[c_rows, c_cols], features))
     start = times.add("Feature extraction, color", start)
     if config.use_shape:
         edges = edge_points(gray, local_mask, features.shape_edge_step_px)

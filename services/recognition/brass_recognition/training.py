@@ -114,8 +114,8 @@ def view_features(view: ViewLike, hits: np.ndarray, config: TrainingConfig,
     models = {"sift": _downsample(points[rows[textured], cols[textured]], descriptors[textured],
                                   config.voxel_m, True)}
     clock.lap("Feature extraction, SIFT")
-    color = color_of(crop, features)
-    models["color"] = _downsample(points[rows, cols], color[rows, cols], config.voxel_m, False)
+    models["color"] = _downsample(points[rows, cols], color_of(crop[rows, cols], features),
+                                  config.voxel_m, False)
     clock.lap("Feature extraction, color")
     edges = edge_points(gray, mask, features.shape_edge_step_px)
     shape = shape_context(edges.rows, edges.cols, depth[edges.rows, edges.cols], fx, features)
