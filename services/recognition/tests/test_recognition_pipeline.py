@@ -14,19 +14,12 @@ from brass_recognition.scenes_objects import load_scan
 from scipy.spatial import cKDTree
 
 import brass
+from brass_datasets.recognition_metrics import add_s
 from brass_datasets.render import Scene, TexturedMesh, backproject, look_at
 
 from .recognition_fixtures import LABELS, scene_cloud
 
 pytestmark = pytest.mark.slow
-
-
-def add_s(estimate: np.ndarray, truth: np.ndarray, points: np.ndarray) -> float:
-    """Mean distance from each model point under the true pose to the closest model point
-    under the estimate (ADD-S: symmetric objects count as found in any equivalent pose)."""
-    moved = points @ estimate[:3, :3].T + estimate[:3, 3]
-    expected = points @ truth[:3, :3].T + truth[:3, 3]
-    return float(cKDTree(moved).query(expected)[0].mean())
 
 
 def test_the_trained_mesh_and_features_lie_on_the_scan(library_dir):
