@@ -41,6 +41,11 @@ class TrainingConfig:
     voxel_m: float = 0.005
     mask_border_px: int = 15
     poisson_depth: int = 8
+    # mesh vertices further than this from the merged cloud are cut: Poisson spans gaps with
+    # surface no view saw (a web between a spoon's neck and bowl, between fork tines), and
+    # features projected onto it carry the colour of the table seen through the gap (39 %
+    # of the spoon's colour points lay more than 3 mm from its training cloud)
+    mesh_trim_m: float = 0.004
     merge_voxel_m: float = 0.003
     cluster_eps_m: float = 0.01
     table_distance_m: float = 0.006

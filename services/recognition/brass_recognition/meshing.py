@@ -63,6 +63,8 @@ def largest_cluster(cloud: MergedCloud, config: TrainingConfig) -> MergedCloud:
 
 
 def poisson_mesh(cloud: MergedCloud, config: TrainingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The watertight Poisson surface of ``cloud``, cut back to where the cloud is: what
+    Poisson adds across gaps no view saw is not the object's surface."""
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points))
     pcd.normals = o3d.utility.Vector3dVector(cloud.normals)
     mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
@@ -72,6 +74,8 @@ def poisson_mesh(cloud: MergedCloud, config: TrainingConfig) -> tuple[np.ndarray
     box = o3d.geometry.AxisAlignedBoundingBox(cloud.points.min(axis=0) - 0.005,
                                               cloud.points.max(axis=0) + 0.005)
     mesh = mesh.crop(box)
+    seen = o3d.geometry.PointCloud(mesh.vertices).compute_point_cloud_distance(pcd)
+    mesh.remove_vertices_by_mask((np.asarray(seen) > config.mesh_trim_m).tolist())
     return (np.asarray(mesh.vertices, np.float32), np.asarray(mesh.triangles, np.int32))
 
 

@@ -1,6 +1,6 @@
 """The building blocks on small synthetic data: RANSAC pose from correspondences with
-outliers (Algorithm 1), verification counts (Algorithm 2), dense SIFT, voxel averaging and
-the scene consistency check."""
+outliers (Algorithm 1), verification counts (Algorithm 2), dense SIFT, voxel averaging,
+the scene consistency check and the trimmed training mesh."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ import cv2
 import numpy as np
 import pytest
 from brass_recognition.blending import ClusterEvidence
-from brass_recognition.config import DetectionConfig, FeatureConfig
+from brass_recognition.config import DetectionConfig, FeatureConfig, TrainingConfig
 from brass_recognition.errors import RecognitionInputError
 from brass_recognition.features import DenseSift, cell_pixels, color_of
 from brass_recognition.geometry import Plane, transform, voxel_groups
+from brass_recognition.meshing import MergedCloud, poisson_mesh
 from brass_recognition.model import Blending, FeatureModel, ModelLibrary, ObjectModel
 from brass_recognition.pose import icp_to_cluster, ransac_pose
 from brass_recognition.recognizer import Recognizer
@@ -321,3 +322,24 @@ def test_colours_stay_apart_and_near_black_fades_to_grey():
     assert np.linalg.norm(red - grey) > 3 * eps
     # a pixel of sensor noise in the dark is not a saturated red
     assert np.linalg.norm(black[1:]) < eps
+
+
+def test_poisson_surface_is_trimmed_to_where_the_views_saw_the_object():
+    rng = np.random.default_rng(0)
+    # a ball whose middle band no view saw (hidden, like the neck of a spoon under its
+    # handle): Poisson closes the band with a surface nothing was seen on
+    n = 8000
+    polar = np.arccos(rng.uniform(-1.0, 1.0, n))
+    polar = polar[np.abs(polar - np.pi / 2) > np.radians(16)]
+    n = len(polar)
+    azimuth = rng.uniform(0, 2 * np.pi, n)
+    normals = np.stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth),
+                        np.cos(polar)], axis=1)
+    cloud = MergedCloud(0.05 * normals, normals)
+    config = TrainingConfig()
+    tree = cKDTree(cloud.points)
+    untrimmed, _ = poisson_mesh(cloud, replace(config, mesh_trim_m=np.inf))
+    trimmed, triangles = poisson_mesh(cloud, config)
+    assert tree.query(untrimmed)[0].max() > 2 * config.mesh_trim_m
+    assert tree.query(trimmed)[0].max() <= config.mesh_trim_m
+    assert len(triangles) > 0 and triangles.max() < len(trimmed)
