@@ -71,9 +71,7 @@ def poisson_mesh(cloud: MergedCloud, config: TrainingConfig) -> tuple[np.ndarray
         pcd, depth=config.poisson_depth, n_threads=1)  # threads make it vary run to run
     weights = np.asarray(density)
     mesh.remove_vertices_by_mask(weights < np.quantile(weights, 0.03))
-    box = o3d.geometry.AxisAlignedBoundingBox(cloud.points.min(axis=0) - 0.005,
-                                              cloud.points.max(axis=0) + 0.005)
-    mesh = mesh.crop(box)
+    # (this also cuts what Poisson puts beyond the cloud's extent)
     seen = o3d.geometry.PointCloud(mesh.vertices).compute_point_cloud_distance(pcd)
     mesh.remove_vertices_by_mask((np.asarray(seen) > config.mesh_trim_m).tolist())
     return (np.asarray(mesh.vertices, np.float32), np.asarray(mesh.triangles, np.int32))
