@@ -3,7 +3,8 @@ the leave-one-scene-out selection (Section 2.3.2): the FPFH baseline's ICP fitne
 recognizer's colour ratio (rules), ratio test (no verification) or, with blending, the
 blending threshold and the colour ratio together (the source's two thresholds); with
 verification, the share of a declared object's model points that the scene consistency
-check needs the observed depth to agree with is chosen with them.
+check needs the observed depth to agree with, and the share of its cluster's points its
+model must explain, are chosen with them.
 
 A method answers a scene twice: ``detect`` at its fixed setting (the run that is timed)
 and then ``sweep`` at every setting of its grid. The baseline's threshold only drops
@@ -46,12 +47,15 @@ BLEND_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
 # sweeping them leaves what the sweep remembers (segmentation, cluster scores, refined
 # poses, a pose's support, the unexplained pixels of a set of accepted objects) valid
 DECISION_ONLY = frozenset({"blend_threshold", "ratio_color", "ratio_nn",
-                           "consistency_min_fraction"})
+                           "consistency_min_fraction", "explained_min_fraction"})
 # the colour ratio swept with it; at 0 a candidate passes with any colour query agreeing
 BLEND_COLOUR_RATIOS = (0.0, 0.4, 0.5, 0.6, 0.7)
 # the share of a declared object's visible model points the observed depth must agree
 # with (the scene consistency check), swept with the colour ratio and blending threshold
 CONSISTENCY_FRACTIONS = (0.5, 0.7, 0.9)
+# the share of the declared object's cluster (where its model stands) that its model must
+# explain; 0 is the check off
+EXPLAINED_FRACTIONS = (0.0, 0.9)
 
 
 @dataclass(frozen=True)
@@ -128,7 +132,8 @@ class BaselineMethod:
 
 class _RememberingRecognizer(Recognizer):
     """A recognizer whose segmentation, cluster scores, refined poses, the observed depth's
-    support of a pose and unexplained pixels are looked up in ``memo`` (shared by the
+    support of a pose, the share of a cluster a pose explains and unexplained pixels are
+    looked up in ``memo`` (shared by the
     recognizers of one sweep, emptied per scene) before they are computed."""
 
     def __init__(self, library: ModelLibrary, config: DetectionConfig,
@@ -164,6 +169,13 @@ class _RememberingRecognizer(Recognizer):
             self.memo[key] = super().supported(scene, obj, pose)
         return self.memo[key]  # type: ignore[no-any-return]
 
+    def explained(self, scene: SceneArrays, obj: int, pose: np.ndarray,
+                  mask: np.ndarray) -> float:
+        key = ("explained", obj, pose.tobytes(), _mask_key(mask), scene.table is None)
+        if key not in self.memo:
+            self.memo[key] = super().explained(scene, obj, pose, mask)
+        return self.memo[key]  # type: ignore[no-any-return]
+
     def unexplained(self, scene: SceneArrays, accepted: list[Any],
                     min_points: int) -> list[np.ndarray]:
         key = ("unexplained", min_points, tuple((h.obj, h.pose.tobytes(), _mask_key(h.mask))
@@ -179,11 +191,14 @@ def _mask_key(mask: np.ndarray) -> tuple[Any, ...]:
 
 def recognizer_sweep(library: ModelLibrary, config: DetectionConfig) -> ThresholdSweep:
     """What decides acceptance in ``config``: the blending threshold with the colour ratio,
-    else the colour ratio check, each with the consistency check's agreeing share; else
-    (no verification) the ratio test."""
-    consistency = ThresholdSweep.around("consistency_min_fraction", CONSISTENCY_FRACTIONS,
-                                        config.consistency_min_fraction)
-    if not config.scene_consistency:     # nothing reads the share: no grid of ties
+    else the colour ratio check, each with the consistency check's agreeing and explained
+    shares; else (no verification) the ratio test."""
+    consistency = ThresholdSweep.product(
+        ThresholdSweep.around("consistency_min_fraction", CONSISTENCY_FRACTIONS,
+                              config.consistency_min_fraction),
+        ThresholdSweep.around("explained_min_fraction", EXPLAINED_FRACTIONS,
+                              config.explained_min_fraction))
+    if not config.scene_consistency:     # nothing reads the shares: no grid of ties
         consistency = ThresholdSweep((), ((),), ())
     if config.blending:
         assert library.blending is not None

@@ -126,6 +126,16 @@ class DetectionConfig:
     # points agreeing, 0.68 with this (true markers 0.89-0.98)
     consistency_table_height_m: float = 0.006
     one_per_instance: bool = True     # each library model is one physical object
+    # the other way round: of the declared object's cluster points where its posed model
+    # stands (the model's footprint on the table dilated by explained_footprint_m), the
+    # share within explained_distance_m of the model's surface must reach this. An imposter
+    # taken for a library object leaves its own shape unexplained (an orange cup declared
+    # as the orange: 0.80-0.83 of its points, a glue stick as a clamp 0.81-0.87; of ~690
+    # true detections on the benchmark's scenes all but 3 explain >= 0.94); 0 turns it off.
+    # At 8 mm instead of 5 the imposters reached 0.84-1.00
+    explained_min_fraction: float = 0.9
+    explained_distance_m: float = 0.005
+    explained_footprint_m: float = 0.01
     keypoint_queries: bool = False    # sparse SIFT keypoints instead of the dense grid
     keypoint_models: bool = False     # match against the sparse keypoint models
     seed: int = 0

@@ -113,6 +113,7 @@ class Recognizer:
                 _ = model.tree
         self.resting = [RestingModel.of(obj) for obj in library.objects]
         self._colour_trees: dict[int, Any] = {}
+        self._cloud_trees: dict[int, Any] = {}
 
     # -- scoring -----------------------------------------------------------------------
 
@@ -385,8 +386,12 @@ class Recognizer:
         anywhere: a library model is one physical object (a lookalike imposter, the blue
         marker taken for the black one, is the usual second)."""
         kept: list[_Hypothesis] = []
+        cfg = self.config
         for h in sorted(accepted, key=lambda h: -h.verification):
-            if self.supported(scene, h.obj, h.pose) < self.config.consistency_min_fraction:
+            if self.supported(scene, h.obj, h.pose) < cfg.consistency_min_fraction:
+                continue
+            if (cfg.explained_min_fraction > 0
+                    and self.explained(scene, h.obj, h.pose, h.mask) < cfg.explained_min_fraction):
                 continue
             if any(k.obj == h.obj and self._same_place(k, h) for k in kept):
                 continue
@@ -398,6 +403,37 @@ class Recognizer:
             return True
         gap = np.linalg.norm(kept.pose[:3, 3] - h.pose[:3, 3])
         return bool(gap < 0.5 * self.library.objects[h.obj].diameter)
+
+    def explained(self, scene: SceneArrays, obj: int, pose: np.ndarray,
+                  mask: np.ndarray) -> float:
+        """Of the cluster ``mask``'s points where ``pose`` stands the object, the share its
+        surface explains: within ``explained_distance_m`` of the model's training cloud.
+        Where the model stands is its footprint on the table dilated by
+        ``explained_footprint_m`` (everywhere, without a table): a neighbour that the
+        segmentation left in the cluster is not the model's to explain, whatever stands
+        above the footprint is."""
+        cfg, model = self.config, self.library.objects[obj]
+        observed = scene.xyz[mask].astype(np.float64)
+        observed = observed[np.isfinite(observed).all(axis=1)]
+        if len(observed) == 0 or len(model.cloud) == 0:
+            return 0.0
+        if scene.table is not None:
+            plane = scene.table
+            posed = transform(pose, model.cloud[:: max(1, len(model.cloud) // 2000)]
+                              .astype(np.float64))
+            flat_model = posed - np.outer(plane.distance(posed), plane.normal)
+            flat = observed - np.outer(plane.distance(observed), plane.normal)
+            gap, _ = cKDTree(flat_model).query(flat, distance_upper_bound=
+                                               cfg.explained_footprint_m)
+            observed = observed[np.isfinite(gap)]
+            if len(observed) == 0:
+                return 0.0
+        tree = self._cloud_trees.get(obj)
+        if tree is None:
+            tree = self._cloud_trees[obj] = cKDTree(model.cloud)
+        gap, _ = tree.query(transform(invert(pose), observed),
+                            distance_upper_bound=cfg.explained_distance_m)
+        return float(np.isfinite(gap).mean())
 
     def supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
         """Of the model points ``pose`` puts in view, the fraction the observed depth

@@ -21,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from recognition_methods import (
     BLEND_COLOUR_RATIOS,
     CONSISTENCY_FRACTIONS,
+    EXPLAINED_FRACTIONS,
     RecognizerMethod,
     ThresholdSweep,
 )
@@ -75,13 +76,14 @@ def test_a_sweep_over_what_the_sweep_remembers_is_refused(monkeypatch):
         RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))
 
 
-def test_the_rules_sweep_the_colour_ratio_with_the_consistency_share():
+def test_the_rules_sweep_the_colour_ratio_with_the_consistency_shares():
     spec = RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False)).sweep_spec
-    assert spec.parameters == ("ratio_color", "consistency_min_fraction")
-    assert spec.fixed == (0.6, 0.5) and spec.fixed in spec.values
+    assert spec.parameters == ("ratio_color", "consistency_min_fraction",
+                               "explained_min_fraction")
+    assert spec.fixed == (0.6, 0.5, 0.9) and spec.fixed in spec.values
     unchecked = RecognizerMethod("rules", tiny_library(), DetectionConfig(
         blending=False, scene_consistency=False)).sweep_spec
-    assert unchecked.parameters == ("ratio_color",)       # the share would be read by nothing
+    assert unchecked.parameters == ("ratio_color",)       # the shares would be read by nothing
     assert unchecked.fixed == (0.6,) and (0.6,) in unchecked.values
     without = RecognizerMethod("nn", tiny_library(),
                                DetectionConfig(blending=False, verification=False)).sweep_spec
@@ -94,14 +96,16 @@ def test_blending_sweeps_its_threshold_and_the_colour_ratio_together():
                                 {"plain": 2.0, "metafeatures": 1.0})
     method = RecognizerMethod("blending", library, DetectionConfig(metafeatures=False))
     spec = method.sweep_spec
-    assert spec.parameters == ("blend_threshold", "ratio_color", "consistency_min_fraction")
-    assert spec.fixed == (2.0, 0.6, 0.5)
-    assert {ratio for _, ratio, _ in spec.values} == {*BLEND_COLOUR_RATIOS, 0.6}
-    assert {share for _, _, share in spec.values} == set(CONSISTENCY_FRACTIONS)
-    assert len(spec.values) == 8 * len(BLEND_COLOUR_RATIOS) * len(CONSISTENCY_FRACTIONS)
-    assert spec.shape == (8, len(BLEND_COLOUR_RATIOS), len(CONSISTENCY_FRACTIONS))
-    assert [(r.config.blend_threshold, r.config.ratio_color, r.config.consistency_min_fraction)
-            for r in method.swept] == list(spec.values)
+    assert spec.parameters == ("blend_threshold", "ratio_color", "consistency_min_fraction",
+                               "explained_min_fraction")
+    assert spec.fixed == (2.0, 0.6, 0.5, 0.9)
+    assert {v[1] for v in spec.values} == {*BLEND_COLOUR_RATIOS, 0.6}
+    assert {v[2] for v in spec.values} == set(CONSISTENCY_FRACTIONS)
+    assert {v[3] for v in spec.values} == set(EXPLAINED_FRACTIONS)
+    shape = (8, len(BLEND_COLOUR_RATIOS), len(CONSISTENCY_FRACTIONS), len(EXPLAINED_FRACTIONS))
+    assert spec.shape == shape and len(spec.values) == int(np.prod(shape))
+    assert [(r.config.blend_threshold, r.config.ratio_color, r.config.consistency_min_fraction,
+             r.config.explained_min_fraction) for r in method.swept] == list(spec.values)
     # an empty table: nothing at the fixed setting nor at any other
     cloud = brass.PointCloud(table_cloud(), rgb=np.zeros((K.height, K.width, 3), np.uint8),
                              intrinsics=K, gravity=[0.0, 0.0, 1.0])
@@ -163,6 +167,18 @@ def test_the_support_of_a_pose_is_remembered_across_the_sweep(monkeypatch):
     moved = pose.copy()
     moved[0, 3] = 0.01                           # another pose: weighed again
     method.swept[1].supported(scene, 0, moved)
+    assert len(calls) == 2
+
+
+def test_the_share_of_a_cluster_a_pose_explains_is_remembered_across_the_sweep(monkeypatch):
+    calls = calls_of(monkeypatch, "explained")
+    method, scene, mask, pose = rules_on_one_cluster(0.57)
+    first = method.fixed.explained(scene, 0, pose, mask)
+    assert method.swept[0].explained(scene, 0, pose.copy(), mask.copy()) == first
+    assert len(calls) == 1                       # once for the whole sweep
+    other = mask.copy()
+    other[0, 0] = True                           # another cluster: weighed again
+    method.swept[1].explained(scene, 0, pose, other)
     assert len(calls) == 2
 
 

@@ -138,8 +138,10 @@ def test_a_dimly_lit_surface_keeps_its_sift_queries():
 
 
 def test_a_library_object_is_reported_once_per_scene():
-    # the blue marker imposter taken for the black marker beside the real one
-    recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
+    # the blue marker imposter taken for the black marker beside the real one; the cluster
+    # is the whole table, which neither explains (that check is off here)
+    recognizer = Recognizer(tiny_library(), config=DetectionConfig(
+        blending=False, explained_min_fraction=0.0))
     scene = black_table_scene(0.6)
     mask = np.ones((48, 64), bool)
     real, lookalike = np.eye(4), np.eye(4)

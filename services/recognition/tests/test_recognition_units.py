@@ -1,6 +1,7 @@
 """The building blocks on small synthetic data: RANSAC pose from correspondences with
 outliers (Algorithm 1), verification counts (Algorithm 2), dense SIFT, voxel averaging,
-the scene consistency check and the trimmed training mesh."""
+the scene consistency check (the observed depth's support of a pose, the share of its
+cluster a pose explains) and the trimmed training mesh."""
 
 from __future__ import annotations
 
@@ -194,6 +195,73 @@ def test_far_away_a_model_point_must_stand_above_the_tables_noise_band_to_be_see
     high[2, 3] = 1.5 - 0.012
     assert recognizer.supported(scene, 0, low) == 1.0
     assert recognizer.supported(scene, 0, high) == 0.0
+
+
+def box_library() -> ModelLibrary:
+    """One object: a 10 x 6 x 4 cm box, its training cloud on all six faces."""
+    cloud = box_surface(8000, 4).astype(np.float32)
+    n = len(cloud)
+    features = {name: FeatureModel(cloud, np.zeros((n, width), np.float32))
+                for name, width in (("sift", 128), ("color", 3), ("shape", 60))}
+    features["keypoint"] = FeatureModel(cloud[:10], np.zeros((10, 128), np.float32))
+    box = ObjectModel("box", cloud, np.array([[0, 1, 2]], np.int32), cloud, features, 400,
+                      0.13)
+    return ModelLibrary([box], FeatureConfig())
+
+
+def scene_of_points(points: np.ndarray) -> tuple[object, np.ndarray]:
+    """Scene arrays whose first pixels hold ``points`` (the rest no depth), the table 0.6 m
+    away facing the camera, and the mask of those pixels."""
+    scene = black_table_scene(0.6)
+    xyz = np.full_like(scene.xyz, np.nan)
+    xyz.reshape(-1, 3)[: len(points)] = points
+    mask = np.zeros(xyz.shape[:2], bool)
+    mask.reshape(-1)[: len(points)] = True
+    return replace(scene, xyz=xyz, table=Plane(np.array([0.0, 0.0, -1.0]), 0.6, 0)), mask
+
+
+def test_a_model_explains_its_clusters_points_where_it_stands_and_not_an_imposters_shape():
+    recognizer = Recognizer(box_library(), config=DetectionConfig(blending=False))
+    pose = np.eye(4)
+    pose[:3, 3] = (0.0, 0.0, 0.6 - 0.02)          # the box lying on the table
+    rng = np.random.default_rng(5)
+    seen = transform(pose, box_surface(1500, 6))
+    seen = seen[seen[:, 2] < 0.58] + rng.normal(0, 0.001, (int((seen[:, 2] < 0.58).sum()), 3))
+    # a neighbour the segmentation left in the cluster, 3 cm beside the box
+    neighbour = np.column_stack([rng.uniform(0.08, 0.12, 400), rng.uniform(-0.03, 0.03, 400),
+                                 np.full(400, 0.58)])
+    # an imposter 4 cm taller than the box: its top stands over the box's footprint
+    taller = np.column_stack([rng.uniform(-0.05, 0.05, 400), rng.uniform(-0.03, 0.03, 400),
+                              np.full(400, 0.54)])
+    scene, mask = scene_of_points(seen)
+    assert recognizer.explained(scene, 0, pose, mask) > 0.97
+    scene, mask = scene_of_points(np.vstack([seen, neighbour]))
+    assert recognizer.explained(scene, 0, pose, mask) > 0.97
+    # without the table there is no footprint, and the neighbour counts against the box
+    assert recognizer.explained(replace(scene, table=None), 0, pose, mask) < 0.8
+    scene, mask = scene_of_points(np.vstack([seen, taller]))
+    assert recognizer.explained(scene, 0, pose, mask) < 0.8
+    shifted = pose.copy()
+    shifted[0, 3] += 0.015                         # a pose 1.5 cm off explains less
+    scene, mask = scene_of_points(seen)
+    assert recognizer.explained(scene, 0, shifted, mask) < 0.9
+    assert recognizer.explained(scene, 0, pose, np.zeros_like(mask)) == 0.0
+
+
+def test_the_consistency_check_drops_a_hypothesis_that_explains_too_little_of_its_cluster():
+    from brass_recognition.recognizer import _Hypothesis
+
+    pose = np.eye(4)
+    pose[:3, 3] = (0.0, 0.0, 0.6 - 0.02)
+    scene, mask = scene_of_points(transform(pose, box_surface(1500, 6)))
+    hypothesis = _Hypothesis(0, pose, 1.0, 1.0, mask)
+    scores = {"supported": 1.0, "explained": 0.8}
+    for strict, kept in ((0.0, 1), (0.75, 1), (0.85, 0)):
+        recognizer = Recognizer(box_library(), config=DetectionConfig(
+            blending=False, explained_min_fraction=strict))
+        recognizer.supported = lambda *args: scores["supported"]  # type: ignore[method-assign]
+        recognizer.explained = lambda *args: scores["explained"]  # type: ignore[method-assign]
+        assert len(recognizer._consistent(scene, [hypothesis])) == kept
 
 
 def test_detection_hands_its_table_to_refinement_and_the_consistency_check(monkeypatch):
