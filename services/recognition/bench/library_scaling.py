@@ -13,7 +13,7 @@ training per object, and the growth over 5, 10, 20 and 35 objects).
    scene: wall-clock seconds per scene (mean and 90th percentile), the per-step times of
    Table 2.9, and precision, recall and F-score at the trained threshold and with the
    thresholds chosen leave-one-scene-out, as ``recognition.py`` chooses them (the blending
-   threshold, the colour ratio and the consistency check's share together). The smallest
+   threshold, the colour ratio and the consistency check's two shares together). The smallest
    library, measured in the same run, is the baseline the growth is given against (on the
    median, which a scene stalled by other work on a shared machine does not move). The
    process's CPU seconds per scene (all its threads) are given beside the wall clock: other

@@ -13,8 +13,9 @@ ICP baseline measured in the same run on the same scenes.
    2.7); a scene that raises counts all its objects as missed.
 4. Every method at its fixed acceptance threshold and, as Section 2.3.2 does, with the
    thresholds chosen leave-one-scene-out (with blending, the blending threshold and the
-   colour ratio together): each scene is scored at the setting of the method's grid
-   (``recognition_methods``) with the best F-score on the split's other scenes.
+   colour ratio together, with the consistency check's two shares): each scene is scored
+   at the setting of the method's grid (``recognition_methods``) with the best F-score on
+   the split's other scenes.
 5. Tables with the source's numbers beside ours, ADD-S recall at 10% of the diameter, time
    per scene, seconds per training and detection stage (Tables 2.8, 2.9), and translation /
    rotation error histograms as PNG.

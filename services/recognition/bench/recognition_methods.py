@@ -12,9 +12,10 @@ finished detections, so its sweep filters one permissive run. The recognizer's t
 act inside detection (they decide which clusters are re-segmented and which duplicates the
 consistency check keeps), so its sweep re-runs detection at every setting, exactly; the
 expensive parts, segmenting the scene, scoring a cluster, refining a declared pose, the
-observed depth's support of a pose and finding the pixels a set of accepted objects leaves
-unexplained, do not depend on the thresholds and are remembered for the scene
-(``DECISION_ONLY`` names what may be swept), so a re-run costs its decisions.
+observed depth's support of a pose, the share of its cluster a pose explains and finding
+the pixels a set of accepted objects leaves unexplained, do not depend on the thresholds
+and are remembered for the scene (``DECISION_ONLY`` names what may be swept), so a re-run
+costs its decisions.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ FITNESSES = (0.0, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8)
 BLEND_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0)
 # the parameters only declaring (Recognizer.decide) and the scene consistency check read:
 # sweeping them leaves what the sweep remembers (segmentation, cluster scores, refined
-# poses, a pose's support, the unexplained pixels of a set of accepted objects) valid
+# poses, a pose's support, the share of a cluster a pose explains, the unexplained pixels
+# of a set of accepted objects) valid
 DECISION_ONLY = frozenset({"blend_threshold", "ratio_color", "ratio_nn",
                            "consistency_min_fraction", "explained_min_fraction"})
 # the colour ratio swept with it; at 0 a candidate passes with any colour query agreeing
