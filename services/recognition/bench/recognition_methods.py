@@ -135,8 +135,8 @@ class BaselineMethod:
 class _RememberingRecognizer(Recognizer):
     """A recognizer whose segmentation, cluster scores, refined poses, the observed depth's
     support of a pose, the share of a cluster a pose explains and unexplained pixels are
-    looked up in ``memo`` (shared by the
-    recognizers of one sweep, emptied per scene) before they are computed."""
+    looked up in ``memo`` (shared by the recognizers of one sweep, emptied per scene)
+    before they are computed."""
 
     def __init__(self, library: ModelLibrary, config: DetectionConfig,
                  memo: dict[Any, Any]) -> None:

@@ -71,7 +71,7 @@ def poisson_mesh(cloud: MergedCloud, config: TrainingConfig) -> tuple[np.ndarray
         pcd, depth=config.poisson_depth, n_threads=1)  # threads make it vary run to run
     weights = np.asarray(density)
     mesh.remove_vertices_by_mask(weights < np.quantile(weights, 0.03))
-    # (this also cuts what Poisson puts beyond the cloud's extent)
+    # vertices beyond the cloud's extent are farther than the trim from it: cut here too
     seen = o3d.geometry.PointCloud(mesh.vertices).compute_point_cloud_distance(pcd)
     mesh.remove_vertices_by_mask((np.asarray(seen) > config.mesh_trim_m).tolist())
     return (np.asarray(mesh.vertices, np.float32), np.asarray(mesh.triangles, np.int32))

@@ -59,9 +59,17 @@ class ObjectModel:
     surface_voxels: int              # 0.5 cm voxels on the object's surface
     diameter: float
     metadata: dict[str, Any] = field(default_factory=dict)
+    _cloud_tree: cKDTree | None = field(default=None, repr=False)
 
     def feature(self, modality: str) -> FeatureModel:
         return self.features[modality]
+
+    @property
+    def cloud_tree(self) -> cKDTree:
+        """A 3-D k-d tree of ``cloud``, built on first use."""
+        if self._cloud_tree is None:
+            self._cloud_tree = cKDTree(self.cloud if len(self.cloud) else np.zeros((1, 3)))
+        return self._cloud_tree
 
 
 @dataclass

@@ -66,6 +66,11 @@ class SceneArrays:
     gravity: np.ndarray | None
     table: Plane | None = None      # once segmented: the table (camera frame, normal up)
 
+    def points(self, mask: np.ndarray) -> np.ndarray:
+        """The cluster ``mask``'s points with depth, (n, 3) float64."""
+        observed = self.xyz[mask].astype(np.float64)
+        return observed[np.isfinite(observed).all(axis=1)]
+
 
 def scene_arrays(cloud: Any) -> SceneArrays:
     """The arrays of a ``brass.PointCloud`` that detection needs, checked."""
@@ -113,7 +118,6 @@ class Recognizer:
                 _ = model.tree
         self.resting = [RestingModel.of(obj) for obj in library.objects]
         self._colour_trees: dict[int, Any] = {}
-        self._cloud_trees: dict[int, Any] = {}
 
     # -- scoring -----------------------------------------------------------------------
 
@@ -351,8 +355,7 @@ class Recognizer:
         """``pose`` of library object ``obj`` refined by ICP onto the cluster ``mask``'s
         points, kept if the observed depth agrees with it at least as well (Section
         2.2.4.5's check, so a refinement that slid onto a neighbour is not taken)."""
-        observed = scene.xyz[mask].astype(np.float64)
-        observed = observed[np.isfinite(observed).all(axis=1)]
+        observed = scene.points(mask)
         surface = self.library.objects[obj].feature("color")
         if len(observed) < 6 or len(surface) == 0:
             return pose
@@ -413,8 +416,7 @@ class Recognizer:
         segmentation left in the cluster is not the model's to explain, whatever stands
         above the footprint is."""
         cfg, model = self.config, self.library.objects[obj]
-        observed = scene.xyz[mask].astype(np.float64)
-        observed = observed[np.isfinite(observed).all(axis=1)]
+        observed = scene.points(mask)
         if len(observed) == 0 or len(model.cloud) == 0:
             return 0.0
         if scene.table is not None:
@@ -428,11 +430,8 @@ class Recognizer:
             observed = observed[np.isfinite(gap)]
             if len(observed) == 0:
                 return 0.0
-        tree = self._cloud_trees.get(obj)
-        if tree is None:
-            tree = self._cloud_trees[obj] = cKDTree(model.cloud)
-        gap, _ = tree.query(transform(invert(pose), observed),
-                            distance_upper_bound=cfg.explained_distance_m)
+        gap, _ = model.cloud_tree.query(transform(invert(pose), observed),
+                                        distance_upper_bound=cfg.explained_distance_m)
         return float(np.isfinite(gap).mean())
 
     def supported(self, scene: SceneArrays, obj: int, pose: np.ndarray) -> float:
