@@ -42,7 +42,10 @@ def test_a_redelivered_request_commits_once(redis_server, tmp_path):
         _, writable = worker.resources.attach(mapping, "request-1")
         with writable["log"].open("records.txt", "a") as f:
             f.write("side effect\n")
-        return worker.resources.commit(writable, "request-1")
+        try:
+            return worker.resources.commit(writable, "request-1")
+        finally:
+            writable["log"].discard()
 
     first = run_once(Worker(config, redis=redis_server))
     second = run_once(Worker(config, redis=redis_server))  # the one that claimed it
@@ -56,7 +59,9 @@ def _checkpoint_then_die(worker: Worker, mapping, rid: str) -> int:
     _, writable = worker.resources.attach(mapping, rid, resume=False)
     with writable["log"].open("records.txt", "a") as f:
         f.write("step 1\n")
-    return writable["log"].checkpoint()
+    version = writable["log"].checkpoint()
+    writable["log"].discard()  # the scratch files a dead worker leaves: not the test's point
+    return version
 
 
 def _go_on(worker: Worker, mapping, rid: str, resume: bool = True
@@ -71,7 +76,10 @@ def _go_on(worker: Worker, mapping, rid: str, resume: bool = True
         if step not in done:
             with log.open("records.txt", "a") as f:
                 f.write(step + "\n")
-    return log.version, worker.resources.commit(writable, rid)
+    try:
+        return log.version, worker.resources.commit(writable, rid)
+    finally:
+        log.discard()
 
 
 def test_a_redelivered_request_goes_on_from_its_last_checkpoint(redis_server, tmp_path):

@@ -151,7 +151,9 @@ class WritableResource(DataResource):
     """A dataset version plus the changes one call makes to it."""
 
     changes: dict[str, Change] = field(default_factory=dict)
-    scratch: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="brass-rw-")))
+    # The call's changed files until they are committed: a temporary directory made on the
+    # first write (most calls only read) and removed by ``discard``.
+    scratch: Path | None = None
     # Set by the worker: commits a change-set and returns (new version, its local root).
     committer: Callable[[list[Change]], tuple[int, Path]] | None = None
 
@@ -199,6 +201,8 @@ class WritableResource(DataResource):
         return open(current, mode)
 
     def _scratch_file(self) -> Path:
+        if self.scratch is None:
+            self.scratch = Path(tempfile.mkdtemp(prefix="brass-rw-"))
         fd, name = tempfile.mkstemp(dir=self.scratch)
         os.close(fd)
         return Path(name)
@@ -238,4 +242,6 @@ class WritableResource(DataResource):
 
     def discard(self) -> None:
         self.changes.clear()
-        shutil.rmtree(self.scratch, ignore_errors=True)
+        if self.scratch is not None:
+            shutil.rmtree(self.scratch, ignore_errors=True)
+            self.scratch = None

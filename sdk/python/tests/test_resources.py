@@ -275,15 +275,35 @@ def test_discard_clears_the_changes(writable: WritableResource, root: Path) -> N
     with writable.open("log.txt", "a") as f:
         f.write("line 2\n")
     writable.remove("objects/mug.npy")
+    scratch = writable.scratch
 
     writable.discard()
 
     assert writable.changes == {}
-    assert not writable.scratch.exists()
+    assert scratch is not None and not scratch.exists()
     assert read(writable, "readme.txt") == b"candidate objects\n"
     assert read(writable, "log.txt") == b"line 1\n"
     assert writable.exists("objects/mug.npy")
     assert snapshot(root) == before
+
+
+def test_the_scratch_directory_is_made_on_the_first_write_and_discarded(root: Path) -> None:
+    resource = WritableResource(name="outcomes", dataset="robots/outcomes", version=7,
+                                root=root, writable=True)
+    assert read(resource, "readme.txt") == b"candidate objects\n"
+    assert resource.scratch is None  # a call that only reads makes nothing
+
+    with resource.open("log.txt", "a") as f:
+        f.write("line 2\n")
+    scratch = resource.scratch
+    assert scratch is not None and scratch.is_dir()
+    resource.discard()
+    assert not scratch.exists()
+
+    with resource.open("readme.txt", "w") as f:  # usable again after a discard
+        f.write("again")
+    assert read(resource, "readme.txt") == b"again"
+    resource.discard()
 
 
 def test_writable_paths_are_checked(writable: WritableResource) -> None:
