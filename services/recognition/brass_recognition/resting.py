@@ -11,8 +11,14 @@ model's, a 2-D rigid fit of the matches), and keeps the poses that explain the m
 cluster. The turns are refined side by side (one k-d query a round for all of them), the
 first two rounds on every other point, then only the four with the most matches: a third
 of the queries of refining all twelve to the end, and the same best pose on 60 test
-clusters. Verification then scores them like any RANSAC pose; the better one per object is
-kept. Objects lying some other way still have their RANSAC pose.
+clusters. The model side is the colour model's points thinned to one per 2 mm cell
+(``MODEL_CELL_M``): a colour model holds 5,000-190,000 points, several per 2 mm, and a
+nearest-neighbour query costs with the density of the tree, so the search is 2.4 times
+faster on it (6.2 against 2.6 ms on 518 searches of eight 35-object scenes), while each
+model point is stood in for by its cell's centroid, less than the cell's diagonal (3.5 mm)
+away, against the 1 cm inlier distance. Verification then scores the poses with the full
+models, like any RANSAC pose; the better one per object is kept. Objects lying some other
+way still have their RANSAC pose.
 
 The support plane comes from training (the turntable, ``metadata["support_plane"]`` of a
 model) and the table from segmentation.
@@ -25,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .geometry import Plane, transform
+from .geometry import Plane, transform, voxel_groups
 from .model import ObjectModel
 
 YAW_STEPS = 12
@@ -37,6 +43,7 @@ KEEP = 2                  # the best poses per object, by inliers
 COARSE_ROUNDS = 2         # the first rounds run every turn on every COARSE_STRIDE-th point;
 COARSE_STRIDE = 2         # then only the TURNS_KEPT turns with the most matches go on
 TURNS_KEPT = 4
+MODEL_CELL_M = 0.002      # the model's points, one (their centroid) per cell this size
 
 
 def _frame(normal: np.ndarray, origin: np.ndarray) -> np.ndarray:
@@ -73,6 +80,7 @@ class RestingModel:
         foot = centre - (normal @ centre + offset) * normal  # on the support, below centre
         rest_from_object = _frame(normal, foot)
         points = transform(rest_from_object, local)
+        points = voxel_groups(points, MODEL_CELL_M).mean(points).astype(np.float64)
         return cls(rest_from_object, points, cKDTree(points),
                    float(np.median(np.linalg.norm(points[:, :2], axis=1))))
 

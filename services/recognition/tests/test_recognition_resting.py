@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from brass_recognition.geometry import Plane, transform
 from brass_recognition.model import FeatureModel, ModelLibrary, ObjectModel
-from brass_recognition.resting import RestingModel, resting_poses
+from brass_recognition.resting import MODEL_CELL_M, RestingModel, resting_poses
 from scipy.spatial import cKDTree
 
 
@@ -50,8 +50,8 @@ def _add_s(estimate: np.ndarray, truth: np.ndarray, points: np.ndarray) -> float
     return float(cKDTree(transform(estimate, points)).query(transform(truth, points))[0].mean())
 
 
-def _uniform_box() -> tuple[ObjectModel, np.ndarray, np.ndarray]:
-    points, normals = _box_surface((0.09, 0.04, 0.12))
+def _uniform_box(step: float = 0.004) -> tuple[ObjectModel, np.ndarray, np.ndarray]:
+    points, normals = _box_surface((0.09, 0.04, 0.12), step)
     colour = FeatureModel(points.astype(np.float32),
                           np.tile([60.0, -40.0, 30.0], (len(points), 1)).astype(np.float32))
     model = ObjectModel("box", np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
@@ -60,9 +60,10 @@ def _uniform_box() -> tuple[ObjectModel, np.ndarray, np.ndarray]:
     return model, points, normals
 
 
-@pytest.mark.parametrize("yaw_deg", [0.0, 70.0, 200.0])
-def test_an_untextured_box_on_the_table_is_stood_where_its_visible_faces_are(yaw_deg):
-    model, points, normals = _uniform_box()
+@pytest.mark.parametrize(("yaw_deg", "step"), [(0.0, 0.004), (70.0, 0.004), (200.0, 0.004),
+                                               (70.0, 0.0005)])
+def test_an_untextured_box_on_the_table_is_stood_where_its_visible_faces_are(yaw_deg, step):
+    model, points, normals = _uniform_box(step)
     camera_from_world = _look_at(np.array([0.1, -0.6, 0.45]), np.array([0.0, 0.0, 0.05]))
     world_from_object = np.eye(4)
     c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
@@ -84,6 +85,17 @@ def test_an_untextured_box_on_the_table_is_stood_where_its_visible_faces_are(yaw
     assert inliers > 0.8 * min(len(seen), 200)
     assert _add_s(best, truth, points) < 0.005  # the box's half-turn symmetry allowed
     assert abs(best[:3, :3] @ [0.0, 0.0, 1.0] @ up - 1.0) < 1e-6  # upright on the table
+
+
+def test_the_search_runs_on_the_model_thinned_to_one_point_per_cell():
+    model, points, _ = _uniform_box(0.0005)  # 0.5 mm apart: about 16 points per 2 mm cell
+    resting = RestingModel.of(model)
+    assert resting is not None
+    cells = np.floor(resting.points / MODEL_CELL_M).astype(np.int64)
+    assert len(np.unique(cells, axis=0)) == len(resting.points) < len(points) / 8
+    # the kept points (each cell's centroid) lie on the box's faces
+    near, _ = cKDTree(transform(resting.rest_from_object, points)).query(resting.points)
+    assert near.max() < 0.5 * np.sqrt(3) * MODEL_CELL_M
 
 
 def test_without_a_support_plane_there_are_no_resting_poses():
