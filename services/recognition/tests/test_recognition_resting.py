@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from brass_recognition.geometry import Plane, transform
+from brass_recognition.geometry import Plane, transform, voxel_count
 from brass_recognition.model import FeatureModel, ModelLibrary, ObjectModel
 from brass_recognition.resting import MODEL_CELL_M, RestingModel, resting_poses
 from scipy.spatial import cKDTree
@@ -91,8 +91,7 @@ def test_the_search_runs_on_the_model_thinned_to_one_point_per_cell():
     model, points, _ = _uniform_box(0.0005)  # 0.5 mm apart: about 16 points per 2 mm cell
     resting = RestingModel.of(model)
     assert resting is not None
-    cells = np.floor(resting.points / MODEL_CELL_M).astype(np.int64)
-    assert len(np.unique(cells, axis=0)) == len(resting.points) < len(points) / 8
+    assert voxel_count(resting.points, MODEL_CELL_M) == len(resting.points) < len(points) / 8
     # the kept points (each cell's centroid) lie on the box's faces
     near, _ = cKDTree(transform(resting.rest_from_object, points)).query(resting.points)
     assert near.max() < 0.5 * np.sqrt(3) * MODEL_CELL_M
