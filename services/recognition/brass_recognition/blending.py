@@ -1,14 +1,16 @@
 """Multimodal blending of Section 2.2.4.3: feature-weighted linear stacking turned into a
 ranking SVM. For each candidate object of a cluster the feature vector holds every product
 of a metafeature (Table 2.2) with a model score; a linear ranking SVM learns weights so the
-true object outscores the others, and a threshold on the best declarable score (the colour
-ratio check holds first) rejects imposters. The SVM ranks every candidate; only the
+true object outscores the others and, on an imposter, "nothing" outscores every candidate
+(``fit_ranking_svm``), and a threshold on the best declarable score (the colour ratio check
+holds first) rejects imposters. The SVM ranks every candidate; only the
 declaration applies the check.
 
 Training data are simulated occlusions of training views (Section 2.2.4.3): a view's
 object cut by a random half-plane, recoloured by a random lighting gain, queried on a
 shifted grid, and scored against models built from the *other* views; dropping the true
-object from the candidates makes the imposter examples the threshold is chosen on.
+object from the candidates makes the imposter examples the SVM learns to reject and the
+threshold is chosen on.
 """
 
 from __future__ import annotations
@@ -27,6 +29,11 @@ META = ("constant", "saturation", "gradient_fraction", "visible_ratio", "first_r
         "first_color", "first_shape", "first_sift")
 WITH_META = "metafeatures"
 WITHOUT_META = "plain"
+# the SVM's C. Weights learned on simulated occlusions must carry over to scenes, whose
+# scores run lower (partial and undersegmented clusters, fewer queries): at C = 1 the 40
+# weights with metafeatures fit the simulations best and the scenes worst. Chosen on fresh
+# validation scenes, never the bench's (README: all components, F on 4 splits)
+REGULARISATION = 0.01
 
 
 @dataclass(frozen=True)
@@ -94,28 +101,42 @@ class Example:
 def fit_ranking_svm(examples: list[Example], metafeatures: bool, shuffle_labels: bool = False,
                     seed: int = 0, config: DetectionConfig | None = None
                     ) -> tuple[np.ndarray, float]:
-    """Weights of a linear ranking SVM (pairwise differences, true object over every other
-    candidate) and the threshold that maximises F-score on the examples."""
+    """Weights of a linear ranking SVM with a reject option, and the threshold that
+    maximises F-score on the examples.
+
+    An example's options are its candidate objects and "nothing", which scores a learned
+    bias (an extra feature of -1 on every candidate, 0 on nothing). The SVM learns that the
+    right option outscores every other on pairwise differences: the true object every other
+    candidate and nothing; nothing every candidate of an imposter, or of a cluster whose
+    object is not among its candidates. Within one cluster a metafeature is the same for
+    every candidate (saturation, gradient fraction), so ranking the candidates alone only
+    lets it rescale their score differences; ranked against nothing it also sets what a
+    score is worth on this kind of cluster, which is what rejecting imposters needs. The
+    bias only anchors the training; the threshold stored is the F-score's best."""
     from sklearn.svm import LinearSVC
 
     rng = np.random.default_rng(seed)
     diffs = []
     for ex in examples:
-        truth = ex.truth
-        if truth is None or truth not in ex.evidence.objects or len(ex.evidence.objects) < 2:
+        objects = ex.evidence.objects
+        if len(objects) == 0:
             continue
         phi = blend_features(ex.evidence, metafeatures)
-        where = int(np.flatnonzero(ex.evidence.objects == truth)[0])
+        options = np.vstack([np.column_stack([phi, -np.ones(len(phi))]),
+                             np.zeros(phi.shape[1] + 1)])           # the last: nothing
+        right = len(phi)
+        if ex.truth is not None and ex.truth in objects:
+            right = int(np.flatnonzero(objects == ex.truth)[0])
         if shuffle_labels:
-            where = int(rng.integers(len(phi)))
-        diffs.append(phi[where] - np.delete(phi, where, axis=0))
+            right = int(rng.integers(len(options)))
+        diffs.append(options[right] - np.delete(options, right, axis=0))
     if not diffs:
-        raise ValueError("blending: no training example has two candidate objects")
+        raise ValueError("blending: no training example has a candidate object")
     x = np.concatenate(diffs)
     signs = np.where(rng.random(len(x)) < 0.5, -1.0, 1.0)
-    svm = LinearSVC(C=1.0, fit_intercept=False, max_iter=20000)
+    svm = LinearSVC(C=REGULARISATION, fit_intercept=False, max_iter=20000)
     svm.fit(x * signs[:, None], signs)
-    weights = svm.coef_.ravel()
+    weights = svm.coef_.ravel()[:-1]
     return weights, choose_threshold(examples, weights, metafeatures, config)
 
 
