@@ -107,6 +107,13 @@ def test_metafeatures_learn_what_a_score_is_worth_on_a_cluster(seed):
     assert accuracy(blending, test, True) > accuracy(blending, test, False) + 0.03
 
 
+def test_examples_without_any_candidate_are_refused():
+    empty = ClusterEvidence(np.zeros(0, np.int64), np.zeros((0, 4)), np.array([5.0, 5, 5]),
+                            0.5, 0.5, np.zeros(0))
+    with pytest.raises(ValueError, match="no training example has a candidate object"):
+        train_weights([Example(empty, None), Example(empty, 3)])
+
+
 def test_a_candidate_is_declarable_on_its_colour_and_its_inliers_or_enough_colour():
     raw = np.array([[20.0, 10, 30, 5],      # colour agrees, RANSAC inliers
                     [20.0, 10, 3, 5],       # colour contradicts the pose
