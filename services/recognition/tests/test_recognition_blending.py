@@ -35,12 +35,12 @@ def evidence(rng: np.random.Generator, truth: int | None, n: int = 4) -> Cluster
                            rng.uniform(0, 1), rng.uniform(0.1, 0.6, n))
 
 
-def examples(seed: int, count: int) -> list[Example]:
+def examples(seed: int, count: int, make=evidence) -> list[Example]:
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(count):
         truth = None if rng.random() < 0.3 else int(rng.integers(4))
-        out.append(Example(evidence(rng, truth), truth))
+        out.append(Example(make(rng, truth), truth))
     return out
 
 
@@ -76,33 +76,27 @@ def test_shuffled_training_labels_lose_the_ranking():
     assert accuracy(shuffled, test, True) < accuracy(learned, test, True) - 0.2
 
 
-def untextured_examples(seed: int, count: int) -> list[Example]:
-    """Clusters whose few image gradients (untextured surfaces) give every candidate
+def untextured(rng: np.random.Generator, truth: int | None) -> ClusterEvidence:
+    """A cluster whose few image gradients (an untextured surface) give every candidate
     spurious descriptor matches: a score that declares a textured object is an imposter's
     there. Only the gradient-fraction metafeature tells the two kinds of cluster apart, and
     it is the same for every candidate of a cluster."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(count):
-        truth = None if rng.random() < 0.3 else int(rng.integers(4))
-        gradients = rng.uniform(0, 1)
-        raw = rng.uniform(0, 20, (4, 4))
-        if truth is not None:
-            raw[truth, :3] += [25, 15, 15]
-        if gradients < 0.4:
-            raw[:, :2] += 30
-        e = ClusterEvidence(np.arange(4), raw, np.array([60.0, 60.0, 60.0]),
-                            rng.uniform(0, 1), gradients, rng.uniform(0.1, 0.6, 4))
-        out.append(Example(e, truth))
-    return out
+    gradients = rng.uniform(0, 1)
+    raw = rng.uniform(0, 20, (4, 4))
+    if truth is not None:
+        raw[truth, :3] += [25, 15, 15]
+    if gradients < 0.4:
+        raw[:, :2] += 30
+    return ClusterEvidence(np.arange(4), raw, np.array([60.0, 60.0, 60.0]),
+                           rng.uniform(0, 1), gradients, rng.uniform(0.1, 0.6, 4))
 
 
 @pytest.mark.parametrize("seed", [1, 5])
 def test_metafeatures_learn_what_a_score_is_worth_on_a_cluster(seed):
     # ranking the candidates of a cluster alone does not learn this (0.87-0.89 right with
     # metafeatures here, 0.94-0.97 with "nothing" ranked above an imposter's candidates)
-    blending = train_weights(untextured_examples(seed, 600), config=NO_COLOUR_CHECK)
-    test = untextured_examples(seed + 1, 300)
+    blending = train_weights(examples(seed, 600, untextured), config=NO_COLOUR_CHECK)
+    test = examples(seed + 1, 300, untextured)
     assert accuracy(blending, test, metafeatures=True) > 0.92
     assert accuracy(blending, test, True) > accuracy(blending, test, False) + 0.03
 
