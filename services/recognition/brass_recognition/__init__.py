@@ -7,7 +7,7 @@ verification and multimodal blending. The on-disk model format is in FORMAT.md.
 
 from .config import DetectionConfig, FeatureConfig, TrainingConfig
 from .errors import ModelLibraryError, RecognitionInputError
-from .model import Blending, FeatureModel, ModelLibrary, ObjectModel
+from .model import Blending, Calibration, FeatureModel, ModelLibrary, ObjectModel
 from .recognizer import Detection, Recognizer
 from .timing import StepTimes
 from .training import Timings, train_library, train_object
@@ -15,6 +15,7 @@ from .views import Camera, TrainingView
 
 __all__ = [
     "Blending",
+    "Calibration",
     "Camera",
     "Detection",
     "DetectionConfig",

@@ -6,6 +6,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+# the DetectionConfig fields only declaring (Recognizer.decide) and the scene consistency
+# check read: sweeping them leaves what a sweep remembers (sweep.py: segmentation, cluster
+# scores, refined poses, a pose's support, the share of a cluster a pose explains, the
+# unexplained pixels of a set of accepted objects) valid, and a calibration chooses them
+DECISION_ONLY = frozenset({"blend_threshold", "ratio_color", "ratio_nn",
+                           "consistency_min_fraction", "explained_min_fraction"})
 
 @dataclass(frozen=True)
 class FeatureConfig:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .config import FeatureConfig
+from .config import DECISION_ONLY, DetectionConfig, FeatureConfig
 from .errors import ModelLibraryError
 
 FORMAT = "brass-recognition-models"
@@ -92,6 +92,39 @@ class Blending:
                    int(data.get("examples", 0)))
 
 
+@dataclass(frozen=True)
+class Calibration:
+    """Decision thresholds chosen on labelled scenes (``python -m brass_recognition.calibrate``):
+    the ``DetectionConfig`` fields in ``settings`` replace the defaults a recognizer of the
+    library starts from. ``scenes`` is how many scenes chose them, ``chosen`` and ``default``
+    the true positives, false positives and misses pooled over those scenes at the chosen and
+    at the uncalibrated settings."""
+
+    settings: dict[str, float]
+    scenes: int
+    chosen: tuple[int, int, int]
+    default: tuple[int, int, int]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"settings": self.settings, "scenes": self.scenes,
+                "chosen": dict(zip(COUNT_NAMES, self.chosen, strict=True)),
+                "default": dict(zip(COUNT_NAMES, self.default, strict=True))}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Calibration:
+        settings = {str(k): float(v) for k, v in data["settings"].items()}
+        unknown = sorted(set(settings) - DECISION_ONLY)
+        if unknown:
+            raise ValueError(f"settings {unknown} are not among the thresholds a calibration "
+                             f"chooses ({', '.join(sorted(DECISION_ONLY))})")
+        return cls(settings, int(data["scenes"]),
+                   tuple(int(data["chosen"][n]) for n in COUNT_NAMES),  # type: ignore[arg-type]
+                   tuple(int(data["default"][n]) for n in COUNT_NAMES))  # type: ignore[arg-type]
+
+
+COUNT_NAMES = ("true_positives", "false_positives", "false_negatives")
+
+
 class SiftIndex:
     """Approximate nearest neighbours of query SIFT descriptors over every object's dense
     (or keypoint) SIFT model at once."""
@@ -126,13 +159,15 @@ class ModelLibrary:
     """The trained objects a recognizer knows, with blending weights and search indices."""
 
     def __init__(self, objects: list[ObjectModel], features: FeatureConfig,
-                 blending: Blending | None = None, metadata: dict[str, Any] | None = None):
+                 blending: Blending | None = None, metadata: dict[str, Any] | None = None,
+                 calibration: Calibration | None = None):
         if not objects:
             raise ModelLibraryError("the model library holds no objects")
         self.objects = objects
         self.features = features
         self.blending = blending
         self.metadata = metadata or {}
+        self.calibration = calibration
         self._indices: dict[str, SiftIndex] = {}
 
     @property
@@ -146,7 +181,17 @@ class ModelLibrary:
 
     def subset(self, labels: list[str]) -> ModelLibrary:
         chosen = [o for o in self.objects if o.label in set(labels)]
-        return ModelLibrary(chosen, self.features, self.blending, dict(self.metadata))
+        return ModelLibrary(chosen, self.features, self.blending, dict(self.metadata),
+                            self.calibration)
+
+    def default_config(self, calibrated: bool = True) -> DetectionConfig:
+        """What a recognizer of this library detects with unless told otherwise: blending
+        when the library has learned weights, at its calibrated thresholds if it has them
+        (and ``calibrated``)."""
+        config = DetectionConfig(blending=self.blending is not None)
+        if self.calibration is None or not calibrated:
+            return config
+        return replace(config, **self.calibration.settings)  # type: ignore[arg-type]
 
     def save(self, directory: Path | str) -> Path:
         from .storage import save_library

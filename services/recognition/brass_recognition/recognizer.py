@@ -100,8 +100,8 @@ class Recognizer:
 
     def __init__(self, library: ModelLibrary, *, config: DetectionConfig | None = None):
         self.library = library
-        # by default blending is used when the library has learned weights
-        self.config = config or DetectionConfig(blending=library.blending is not None)
+        # by default blending when the library has learned weights, at its calibration
+        self.config = config or library.default_config()
         self.modality = "keypoint" if self.config.keypoint_models else "sift"
         self.index = library.index(self.modality)
         self.surface = np.array([o.surface_voxels for o in library.objects], float)

@@ -3,7 +3,8 @@
 ``brass_datasets`` (``brass_datasets.data.SCANS``, CC BY 4.0):
 
 - ``brass/instance_recognition_ycb_models``: a model library (FORMAT.md) of the fifteen
-  scans, trained on turntable renders of them;
+  scans, trained on turntable renders of them and calibrated (``calibrate``) on scenes of
+  both kinds drawn with a seed of their own, never the benchmark's;
 - ``brass/instance_recognition_{challenge,willow}_bench``: small Challenge-like and
   Willow-like splits of tabletop scenes of those objects (the Willow-like ones with
   procedural imposters), whose spec maps ``candidate_objects`` to the library above.
@@ -19,7 +20,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from .scenes_dataset import SplitConfig, benchmark_spec, write_split
 
 MODELS_DATASET = "brass/instance_recognition_ycb_models"
 SPLITS = ("challenge", "willow")
+CALIBRATION_SEED = 1          # the benchmark splits are drawn with seed 0
 ATTRIBUTION = ("Rendered from YCB Object and Model Set scans (B. Calli et al.), CC BY 4.0, "
                "via the pybullet-URDF-models repository (MIT).")
 
@@ -46,6 +48,7 @@ class BundledSettings:
     training_views: int = 36
     resolution: int = 2
     blending_examples: int = 200
+    calibration_scenes: int = 8       # per split, to choose the library's thresholds on
 
 
 SETTINGS = BundledSettings()
@@ -99,9 +102,30 @@ def write_models(root: Path, settings: BundledSettings | None = None) -> None:
     settings = settings or SETTINGS
     views = {label: render_training_views(SCANS / label, settings.training_views)
              for label in shipped_scans()}
-    train_library(views, root / "objects", resolution=settings.resolution,
-                  blending_examples=settings.blending_examples)
+    library = train_library(views, root / "objects", resolution=settings.resolution,
+                            blending_examples=settings.blending_examples)
+    if settings.calibration_scenes:
+        _calibrate(library, root / "objects", settings)
     (root / "ATTRIBUTION.txt").write_text(ATTRIBUTION + "\n")
+
+
+def _calibrate(library: Any, folder: Path, settings: BundledSettings) -> None:
+    """Choose the library's thresholds on scenes like the benchmark's but not its own."""
+    import tempfile
+
+    from .calibrate import calibrate, sweep_scenes
+    from .scenes_dataset import read_cases
+    from .storage import write_library_json
+
+    with tempfile.TemporaryDirectory(prefix="brass-calibration-") as scratch:
+        cases = []
+        for split in SPLITS:
+            config = replace(bundled_config(split, settings), scenes=settings.calibration_scenes,
+                             seed=CALIBRATION_SEED)
+            write_split(Path(scratch) / split, config, progress=False)
+            cases += read_cases(Path(scratch) / split)
+        library.calibration = calibrate(library, sweep_scenes(library, cases))
+    write_library_json(library, folder)
 
 
 def write_bundled(root: Path, split: str, settings: BundledSettings | None = None) -> None:

@@ -1,7 +1,8 @@
 """The Brass wrapper, written as the source's implementer example (Chapter 6):
 ``detect_objects(point_cloud)`` answers the ``poses`` (object in the cloud's camera frame)
 and ``labels`` of the known objects on the table; the object models come from the mapped
-``candidate_objects`` dataset, whose ``objects/`` folder is a model library (FORMAT.md).
+``candidate_objects`` dataset, whose ``objects/`` folder is a model library (FORMAT.md);
+detection uses the library's calibrated thresholds where it has them (``calibrate``).
 
 Bad input and a bad model dataset become ``ValidationError`` (422) naming the input or the
 file of the dataset; a scene without objects answers two empty lists.

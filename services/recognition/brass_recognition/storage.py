@@ -20,6 +20,7 @@ from .model import (
     MODALITIES,
     OBJECT_FILE,
     Blending,
+    Calibration,
     FeatureModel,
     ModelLibrary,
     ObjectModel,
@@ -36,12 +37,18 @@ def save_library(library: ModelLibrary, directory: Path) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     for obj in library.objects:
         save_object(obj, directory / obj.label)
+    write_library_json(library, directory)
+    return directory
+
+
+def write_library_json(library: ModelLibrary, directory: Path) -> None:
+    """The library's ``library.json`` alone (its objects' folders are left as they are)."""
     _write_json(directory / LIBRARY_FILE, {
         "format": FORMAT, "format_version": FORMAT_VERSION, "objects": library.labels,
         "features": library.features.to_json(),
         "blending": None if library.blending is None else library.blending.to_json(),
+        "calibration": None if library.calibration is None else library.calibration.to_json(),
         "metadata": library.metadata})
-    return directory
 
 
 def save_object(obj: ObjectModel, folder: Path) -> None:
@@ -137,10 +144,16 @@ def load_library(directory: Path,
         objects.append(load_object(directory / label, features))
         if progress:
             progress((n + 1) / len(labels), f"loaded {label}")
-    blending = meta.get("blending")
+    return ModelLibrary(objects, features, _entry(meta, "blending", Blending, directory),
+                        dict(meta.get("metadata") or {}),
+                        _entry(meta, "calibration", Calibration, directory))
+
+
+def _entry(meta: dict[str, Any], name: str, kind: Any, directory: Path) -> Any:
+    """``kind.from_json`` of ``meta[name]``, None where it is null or absent."""
+    entry = meta.get(name)
     try:
-        parsed = None if blending is None else Blending.from_json(blending)
+        return None if entry is None else kind.from_json(entry)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ModelLibraryError(f"{directory / LIBRARY_FILE}: bad blending entry ({exc})") \
+        raise ModelLibraryError(f"{directory / LIBRARY_FILE}: bad {name} entry ({exc})") \
             from None
-    return ModelLibrary(objects, features, parsed, dict(meta.get("metadata") or {}))

@@ -1,6 +1,7 @@
 """Leave-one-scene-out threshold selection (Section 2.3.2 of the source): the threshold a
 scene is scored with is the one with the highest F-score pooled over every *other* scene,
-so no scene is scored with a threshold tuned on its own detections.
+so no scene is scored with a threshold tuned on its own detections. A calibration
+(``calibrate``) pools every scene instead: its thresholds are for other scenes.
 
 The input is a sweep: for each scene, the detection counts it gets at each candidate
 threshold. Counts are pooled (sums of true/false positives and misses, as Tables 2.3-2.5
@@ -26,12 +27,18 @@ class DetectionCounts:
 
 def pooled_f_score(counts: Sequence[DetectionCounts]) -> float:
     """F-score of the summed counts; precision (recall) of nothing declared (to find) is 1."""
-    tp = sum(c.true_positives for c in counts)
-    fp = sum(c.false_positives for c in counts)
-    fn = sum(c.false_negatives for c in counts)
+    return precision_recall_f(sum(c.true_positives for c in counts),
+                              sum(c.false_positives for c in counts),
+                              sum(c.false_negatives for c in counts))[2]
+
+
+def precision_recall_f(tp: int, fp: int, fn: int) -> tuple[float, float, float]:
+    """Precision, recall and F-score of pooled counts; precision (recall) of nothing
+    declared (to find) is 1."""
     precision = tp / (tp + fp) if tp + fp else 1.0
     recall = tp / (tp + fn) if tp + fn else 1.0
-    return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    f = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    return precision, recall, f
 
 
 def leave_one_scene_out(sweep: Sequence[Sequence[DetectionCounts]],
@@ -45,6 +52,24 @@ def leave_one_scene_out(sweep: Sequence[Sequence[DetectionCounts]],
     where the middle of the flattened indices may fall at an edge of the later axes."""
     if len(sweep) < 2:
         raise ValueError(f"leave-one-scene-out needs at least 2 scenes, got {len(sweep)}")
+    counts = _counts(sweep, shape)
+    total = counts.sum(axis=0)
+    return [_best(total - own, shape) for own in counts]
+
+
+def pooled_choice(sweep: Sequence[Sequence[DetectionCounts]],
+                  shape: tuple[int, ...] | None = None) -> int:
+    """The index of the threshold that maximises the F-score pooled over every scene of
+    ``sweep`` (a calibration's choice: no scene is held out), ties broken as in
+    ``leave_one_scene_out``."""
+    if not sweep:
+        raise ValueError("choosing a threshold needs at least 1 scene, got none")
+    return _best(_counts(sweep, shape).sum(axis=0), shape)
+
+
+def _counts(sweep: Sequence[Sequence[DetectionCounts]],
+            shape: tuple[int, ...] | None) -> np.ndarray:
+    """(scenes, thresholds, 3): true positives, false positives and misses."""
     widths = {len(row) for row in sweep}
     if len(widths) != 1 or 0 in widths:
         raise ValueError("every scene must be swept over the same, non-empty list of "
@@ -52,19 +77,17 @@ def leave_one_scene_out(sweep: Sequence[Sequence[DetectionCounts]],
     if shape is not None and int(np.prod(shape)) != len(sweep[0]):
         raise ValueError(f"a grid of shape {shape} has {int(np.prod(shape))} settings, but "
                          f"the scenes were swept over {len(sweep[0])}")
-    counts = np.array([[(c.true_positives, c.false_positives, c.false_negatives) for c in row]
-                       for row in sweep], np.int64)            # (scenes, thresholds, 3)
-    total = counts.sum(axis=0)
-    chosen = []
-    for own in counts:
-        tp, fp, fn = (total - own).T
-        precision = np.where(tp + fp > 0, tp / np.maximum(tp + fp, 1), 1.0)
-        recall = np.where(tp + fn > 0, tp / np.maximum(tp + fn, 1), 1.0)
-        f = np.where(precision + recall > 0,
-                     2 * precision * recall / np.maximum(precision + recall, 1e-12), 0.0)
-        best = np.flatnonzero(np.isclose(f, f.max(), rtol=0.0, atol=1e-12))
-        chosen.append(_middle(best, shape))
-    return chosen
+    return np.array([[(c.true_positives, c.false_positives, c.false_negatives) for c in row]
+                     for row in sweep], np.int64)
+
+
+def _best(pooled: np.ndarray, shape: tuple[int, ...] | None) -> int:
+    tp, fp, fn = pooled.T
+    precision = np.where(tp + fp > 0, tp / np.maximum(tp + fp, 1), 1.0)
+    recall = np.where(tp + fn > 0, tp / np.maximum(tp + fn, 1), 1.0)
+    f = np.where(precision + recall > 0,
+                 2 * precision * recall / np.maximum(precision + recall, 1e-12), 0.0)
+    return _middle(np.flatnonzero(np.isclose(f, f.max(), rtol=0.0, atol=1e-12)), shape)
 
 
 def _middle(tied: np.ndarray, shape: tuple[int, ...] | None) -> int:

@@ -12,19 +12,19 @@ import numpy as np
 import pytest
 from brass_recognition import DetectionConfig
 from brass_recognition.model import Blending
+from brass_recognition.sweep import (
+    BLEND_COLOUR_RATIOS,
+    CONSISTENCY_FRACTIONS,
+    EXPLAINED_FRACTIONS,
+    ThresholdSweep,
+)
 
 import brass
 
 from .test_recognition_errors import K, table_cloud, tiny_library
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from recognition_methods import (
-    BLEND_COLOUR_RATIOS,
-    CONSISTENCY_FRACTIONS,
-    EXPLAINED_FRACTIONS,
-    RecognizerMethod,
-    ThresholdSweep,
-)
+from recognition_methods import RecognizerMethod
 
 
 def test_a_product_sweep_holds_every_pair_and_the_fixed_one():
@@ -68,9 +68,9 @@ def test_a_product_of_sweeps_over_one_parameter_is_refused():
 
 def test_a_sweep_over_what_the_sweep_remembers_is_refused(monkeypatch):
     # the query stride changes the cluster scores remembered across the sweep
-    import recognition_methods
+    import brass_recognition.sweep
 
-    monkeypatch.setattr(recognition_methods, "recognizer_sweep", lambda library, config:
+    monkeypatch.setattr(brass_recognition.sweep, "recognizer_sweep", lambda library, config:
                         ThresholdSweep.around("query_stride_px", (2, 4), 3))
     with pytest.raises(ValueError, match="query_stride_px"):
         RecognizerMethod("rules", tiny_library(), DetectionConfig(blending=False))

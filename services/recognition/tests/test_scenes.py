@@ -233,7 +233,8 @@ def test_bundled_benchmark_datasets(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     from brass_recognition.model import ModelLibrary
 
     small = scenes_bundled.BundledSettings(scenes=1, width=160, training_views=4,
-                                           resolution=4, blending_examples=0)
+                                           resolution=4, blending_examples=0,
+                                           calibration_scenes=1)
     monkeypatch.setattr(scenes_bundled, "SETTINGS", small)
     monkeypatch.setattr(scenes_bundled, "shipped_scans", lambda: ["plastic_apple"])
     bundled = scenes_bundled.bundled_datasets()
@@ -257,7 +258,11 @@ def test_bundled_benchmark_datasets(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(scenes_bundled, "shipped_scans", lambda: ["plastic_apple"])
 
     bundled[0].write(tmp_path / "models")
-    assert ModelLibrary.load(tmp_path / "models/objects").labels == ["plastic_apple"]
+    library = ModelLibrary.load(tmp_path / "models/objects")
+    assert library.labels == ["plastic_apple"]
+    # calibrated on a scene of each split, drawn apart from the benchmark's
+    assert library.calibration is not None and library.calibration.scenes == 2
+    assert "ratio_color" in library.calibration.settings
     bundled[1].write(tmp_path / "challenge")
     truth = json.loads((tmp_path / "challenge/cases/challenge_0000/truth.json").read_text())
     assert truth["labels"] == ["plastic_apple"]
