@@ -52,6 +52,23 @@ def test_the_service_answers_poses_and_labels(library_dir, table_scenes, tmp_pat
         service.detect_objects(point_cloud=flat)
 
 
+def test_the_service_detects_at_the_librarys_calibration(library_dir, tmp_path):
+    from brass_recognition import Calibration, ModelLibrary
+
+    shutil.copytree(library_dir, tmp_path / "objects")
+    library = ModelLibrary.load(tmp_path / "objects")
+    library.calibration = Calibration({"ratio_color": 0.4, "explained_min_fraction": 0.0},
+                                      scenes=4, chosen=(9, 0, 1), default=(7, 0, 3))
+    library.save(tmp_path / "objects")
+    config = in_process(tmp_path).detector.config
+    assert (config.ratio_color, config.explained_min_fraction) == (0.4, 0.0)
+    meta = (tmp_path / "objects" / "library.json").read_text()
+    (tmp_path / "objects" / "library.json").write_text(meta.replace('"ratio_color"', '"stride"'))
+    with pytest.raises(brass.ValidationError,
+                       match="candidate_objects:/objects/library.json: bad calibration entry"):
+        in_process(tmp_path)
+
+
 def test_a_corrupt_model_dataset_names_the_file_in_the_dataset(library_dir, tmp_path):
     shutil.copytree(library_dir, tmp_path / "objects")
     (tmp_path / "objects" / "shampoo" / "sift_points.npy").write_bytes(b"")
