@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,10 +29,14 @@ from .storage import write_library_json
 from .sweep import RecognizerSweep, ThresholdSweep
 from .threshold_selection import DetectionCounts, pooled_choice, precision_recall_f
 
+# the seed of the scenes a library is calibrated on when they are rendered for it (training,
+# the bundled library); benchmark splits are drawn with seed 0 unless told otherwise
+CALIBRATION_SEED = 1
+
 if TYPE_CHECKING:
     from brass_datasets.recognition_metrics import SceneScore
 
-    from .scenes_dataset import Case
+    from .scenes_dataset import Case, SplitConfig
 
 
 @dataclass
@@ -96,6 +101,29 @@ def calibrate(library: ModelLibrary, swept: SweptScenes) -> Calibration:
                        swept.pooled(spec.fixed))
 
 
+def calibrate_on_rendered(library: ModelLibrary, configs: Sequence[SplitConfig],
+                          progress: bool = False) -> Calibration:
+    """Calibrate ``library`` on scenes rendered as ``configs`` say (of its objects, with a
+    seed that no benchmark of them uses), in a scratch folder removed afterwards."""
+    from .scenes_dataset import read_cases, write_split
+
+    with tempfile.TemporaryDirectory(prefix="brass-calibration-") as scratch:
+        cases = []
+        for n, config in enumerate(configs):
+            folder = Path(scratch) / f"{n}_{config.split}"
+            write_split(folder, config, progress=progress)
+            cases += read_cases(folder)
+        return calibrate(library, sweep_scenes(library, cases, progress, "calibrate"))
+
+
+def describe(calibration: Calibration) -> str:
+    """The chosen setting, and the scenes' counts uncalibrated and calibrated."""
+    chosen = ", ".join(f"{k} {v:.3g}" for k, v in calibration.settings.items())
+    return "\n".join([f"chosen on {calibration.scenes} scenes: {chosen}",
+                      _row("uncalibrated, these scenes", calibration.default),
+                      _row("calibrated, these scenes", calibration.chosen)])
+
+
 def _row(name: str, counts: tuple[int, int, int]) -> str:
     p, r, f = precision_recall_f(*counts)
     return f"  {name:28s} P {p:.3f}  R {r:.3f}  F {f:.3f}  ({counts[0]} found, " \
@@ -135,10 +163,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     for error in swept.errors + [e for _, other in checked for e in other.errors]:
         print(f"warning: {error} (its objects count as missed)", file=sys.stderr)
-    chosen = ", ".join(f"{k} {v:.3g}" for k, v in calibration.settings.items())
-    print(f"chosen on {calibration.scenes} scenes: {chosen}")
-    print(_row("uncalibrated, these scenes", calibration.default))
-    print(_row("calibrated, these scenes", calibration.chosen))
+    print(describe(calibration))
     for folder, other in checked:
         setting = tuple(calibration.settings[p] for p in other.spec.parameters)
         print(f"on the {len(other.counts)} scenes of {folder}:")

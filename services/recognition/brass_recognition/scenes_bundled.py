@@ -32,7 +32,6 @@ from .scenes_dataset import SplitConfig, benchmark_spec, write_split
 
 MODELS_DATASET = "brass/instance_recognition_ycb_models"
 SPLITS = ("challenge", "willow")
-CALIBRATION_SEED = 1          # the benchmark splits are drawn with seed 0
 ATTRIBUTION = ("Rendered from YCB Object and Model Set scans (B. Calli et al.), CC BY 4.0, "
                "via the pybullet-URDF-models repository (MIT).")
 
@@ -111,20 +110,12 @@ def write_models(root: Path, settings: BundledSettings | None = None) -> None:
 
 def _calibrate(library: Any, folder: Path, settings: BundledSettings) -> None:
     """Choose the library's thresholds on scenes like the benchmark's but not its own."""
-    import tempfile
-
-    from .calibrate import calibrate, sweep_scenes
-    from .scenes_dataset import read_cases
+    from .calibrate import CALIBRATION_SEED, calibrate_on_rendered
     from .storage import write_library_json
 
-    with tempfile.TemporaryDirectory(prefix="brass-calibration-") as scratch:
-        cases = []
-        for split in SPLITS:
-            config = replace(bundled_config(split, settings), scenes=settings.calibration_scenes,
-                             seed=CALIBRATION_SEED)
-            write_split(Path(scratch) / split, config, progress=False)
-            cases += read_cases(Path(scratch) / split)
-        library.calibration = calibrate(library, sweep_scenes(library, cases))
+    library.calibration = calibrate_on_rendered(library, [
+        replace(bundled_config(split, settings), scenes=settings.calibration_scenes,
+                seed=CALIBRATION_SEED) for split in SPLITS])
     write_library_json(library, folder)
 
 
