@@ -66,8 +66,9 @@ class RecognizerMethod(RecognizerSweep):
         self.sweep_spec = self.spec
         self.steps: dict[str, float] | None = None
 
-    def detect(self, cloud: PointCloud, times: StepTimes | None = None) -> Found:  # type: ignore[override]
-        times = times if times is not None else StepTimes()
+    # the bench's methods answer labels and poses (Found), timed stage by stage
+    def detect(self, cloud: PointCloud) -> Found:  # type: ignore[override]
+        times = StepTimes()
         found = super().detect(cloud, times)
         self.steps = times.steps
         return _found(found)

@@ -13,6 +13,7 @@ from typing import Any
 DECISION_ONLY = frozenset({"blend_threshold", "ratio_color", "ratio_nn",
                            "consistency_min_fraction", "explained_min_fraction"})
 
+
 @dataclass(frozen=True)
 class FeatureConfig:
     """How descriptors are computed; training and detection must agree on it, so it is

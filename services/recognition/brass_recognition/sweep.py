@@ -207,7 +207,8 @@ class RecognizerSweep:
         return self.fixed.detect(cloud, times)
 
     def sweep(self, cloud: Any) -> list[list[Detection]]:
-        """Every setting's detections of the scene ``detect`` saw last."""
+        """Every setting's detections of ``cloud``: the scene ``detect`` saw last (what it
+        remembered is reused), or a new one after a sweep, which forgets what it remembered."""
         found = [recognizer.detect(cloud) for recognizer in self.swept]
         self.memo.clear()
         return found
