@@ -27,7 +27,7 @@ from .errors import ModelLibraryError, RecognitionInputError
 from .model import Calibration, ModelLibrary
 from .storage import write_library_json
 from .sweep import RecognizerSweep, ThresholdSweep
-from .threshold_selection import DetectionCounts, pooled_choice, precision_recall_f
+from .threshold_selection import DetectionCounts, pooled_choice, precision_recall_f, total
 
 # the seed of the scenes a library is calibrated on when they are rendered for it (training,
 # the bundled library); benchmark splits are drawn with seed 0 unless told otherwise
@@ -48,12 +48,10 @@ class SweptScenes:
     counts: list[list[DetectionCounts]]
     errors: list[str]
 
-    def pooled(self, setting: tuple[float, ...]) -> tuple[int, int, int]:
-        """True positives, false positives and misses summed over the scenes at ``setting``."""
+    def pooled(self, setting: tuple[float, ...]) -> DetectionCounts:
+        """The counts summed over the scenes at ``setting``."""
         column = self.spec.values.index(setting)
-        rows = [row[column] for row in self.counts]
-        return (sum(c.true_positives for c in rows), sum(c.false_positives for c in rows),
-                sum(c.false_negatives for c in rows))
+        return total(row[column] for row in self.counts)
 
 
 def sweep_scenes(library: ModelLibrary, cases: Sequence[Case], progress: bool = False,
@@ -124,10 +122,10 @@ def describe(calibration: Calibration) -> str:
                       _row("calibrated, these scenes", calibration.chosen)])
 
 
-def _row(name: str, counts: tuple[int, int, int]) -> str:
-    p, r, f = precision_recall_f(*counts)
-    return f"  {name:28s} P {p:.3f}  R {r:.3f}  F {f:.3f}  ({counts[0]} found, " \
-           f"{counts[1]} false, {counts[2]} missed)"
+def _row(name: str, counts: DetectionCounts) -> str:
+    p, r, f = precision_recall_f(counts)
+    return f"  {name:28s} P {p:.3f}  R {r:.3f}  F {f:.3f}  ({counts.true_positives} found, " \
+           f"{counts.false_positives} false, {counts.false_negatives} missed)"
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from .config import DECISION_ONLY, DetectionConfig, FeatureConfig
 from .errors import ModelLibraryError
+from .threshold_selection import DetectionCounts
 
 FORMAT = "brass-recognition-models"
 FORMAT_VERSION = 2
@@ -102,13 +103,12 @@ class Calibration:
 
     settings: dict[str, float]
     scenes: int
-    chosen: tuple[int, int, int]
-    default: tuple[int, int, int]
+    chosen: DetectionCounts
+    default: DetectionCounts
 
     def to_json(self) -> dict[str, Any]:
         return {"settings": self.settings, "scenes": self.scenes,
-                "chosen": dict(zip(COUNT_NAMES, self.chosen, strict=True)),
-                "default": dict(zip(COUNT_NAMES, self.default, strict=True))}
+                "chosen": asdict(self.chosen), "default": asdict(self.default)}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Calibration:
@@ -117,12 +117,12 @@ class Calibration:
         if unknown:
             raise ValueError(f"settings {unknown} are not among the thresholds a calibration "
                              f"chooses ({', '.join(sorted(DECISION_ONLY))})")
-        return cls(settings, int(data["scenes"]),
-                   tuple(int(data["chosen"][n]) for n in COUNT_NAMES),  # type: ignore[arg-type]
-                   tuple(int(data["default"][n]) for n in COUNT_NAMES))  # type: ignore[arg-type]
+        return cls(settings, int(data["scenes"]), _counts(data["chosen"]),
+                   _counts(data["default"]))
 
 
-COUNT_NAMES = ("true_positives", "false_positives", "false_negatives")
+def _counts(data: dict[str, Any]) -> DetectionCounts:
+    return DetectionCounts(**{f.name: int(data[f.name]) for f in fields(DetectionCounts)})
 
 
 class SiftIndex:

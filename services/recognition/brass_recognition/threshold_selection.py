@@ -10,7 +10,7 @@ count (scene, label) pairs), never averaged per scene.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,14 +27,21 @@ class DetectionCounts:
 
 def pooled_f_score(counts: Sequence[DetectionCounts]) -> float:
     """F-score of the summed counts; precision (recall) of nothing declared (to find) is 1."""
-    return precision_recall_f(sum(c.true_positives for c in counts),
-                              sum(c.false_positives for c in counts),
-                              sum(c.false_negatives for c in counts))[2]
+    return precision_recall_f(total(counts))[2]
 
 
-def precision_recall_f(tp: int, fp: int, fn: int) -> tuple[float, float, float]:
+def total(counts: Iterable[DetectionCounts]) -> DetectionCounts:
+    """The counts summed (pooled) over scenes."""
+    rows = list(counts)
+    return DetectionCounts(sum(c.true_positives for c in rows),
+                           sum(c.false_positives for c in rows),
+                           sum(c.false_negatives for c in rows))
+
+
+def precision_recall_f(counts: DetectionCounts) -> tuple[float, float, float]:
     """Precision, recall and F-score of pooled counts; precision (recall) of nothing
     declared (to find) is 1."""
+    tp, fp, fn = counts.true_positives, counts.false_positives, counts.false_negatives
     precision = tp / (tp + fp) if tp + fp else 1.0
     recall = tp / (tp + fn) if tp + fn else 1.0
     f = 2 * precision * recall / (precision + recall) if precision + recall else 0.0

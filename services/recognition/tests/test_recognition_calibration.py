@@ -47,7 +47,8 @@ def test_a_calibration_round_trips_and_recognizers_start_from_it(tmp_path):
     library = tiny_library()
     assert library.default_config().ratio_color == 0.6            # the uncalibrated default
     library.calibration = Calibration({"ratio_color": 0.4, "consistency_min_fraction": 0.7},
-                                      scenes=12, chosen=(30, 1, 2), default=(25, 1, 7))
+                                      scenes=12, chosen=counts(30, 1, 2),
+                                      default=counts(25, 1, 7))
     library.save(tmp_path)
     again = ModelLibrary.load(tmp_path)
     assert again.calibration == library.calibration
@@ -79,8 +80,8 @@ def test_a_bad_calibration_entry_names_the_file(tmp_path, entry, message):
 
 
 def test_nothing_declared_has_precision_one():
-    assert precision_recall_f(0, 0, 4) == (1.0, 0.0, 0.0)
-    assert precision_recall_f(3, 1, 0) == (0.75, 1.0, pytest.approx(6 / 7))
+    assert precision_recall_f(counts(0, 0, 4)) == (1.0, 0.0, 0.0)
+    assert precision_recall_f(counts(3, 1, 0)) == (0.75, 1.0, pytest.approx(6 / 7))
 
 
 def write_scenes(folder: Path, split: str, scenes: int, labels: tuple[str, ...], seed: int,
@@ -116,8 +117,8 @@ def test_the_cli_calibrates_on_scenes_and_checks_on_others(library_dir, tmp_path
     truths = [json.loads(p.read_text()) for p in sorted((scenes / "cases").glob("*/truth.json"))]
     objects = sum(len(t["labels"]) for t in truths)
     for pooled in (calibration.chosen, calibration.default):
-        assert pooled[0] + pooled[2] <= objects            # found and missed, of the objects
-    assert precision_recall_f(*calibration.chosen)[2] >= precision_recall_f(*calibration.default)[2]
+        assert pooled.true_positives + pooled.false_negatives <= objects   # found, missed
+    assert precision_recall_f(calibration.chosen)[2] >= precision_recall_f(calibration.default)[2]
     config = Recognizer(library).config
     assert {k: getattr(config, k) for k in calibration.settings} == calibration.settings
 

@@ -54,11 +54,13 @@ def test_the_service_answers_poses_and_labels(library_dir, table_scenes, tmp_pat
 
 def test_the_service_detects_at_the_librarys_calibration(library_dir, tmp_path):
     from brass_recognition import Calibration, ModelLibrary
+    from brass_recognition.threshold_selection import DetectionCounts
 
     shutil.copytree(library_dir, tmp_path / "objects")
     library = ModelLibrary.load(tmp_path / "objects")
     library.calibration = Calibration({"ratio_color": 0.4, "explained_min_fraction": 0.0},
-                                      scenes=4, chosen=(9, 0, 1), default=(7, 0, 3))
+                                      scenes=4, chosen=DetectionCounts(9, 0, 1),
+                                      default=DetectionCounts(7, 0, 3))
     library.save(tmp_path / "objects")
     config = in_process(tmp_path).detector.config
     assert (config.ratio_color, config.explained_min_fraction) == (0.4, 0.0)
