@@ -39,6 +39,10 @@ class SceneScore:
     translation_error: list[float] = field(default_factory=list)   # model centre, m
     rotation_error_deg: list[float] = field(default_factory=list)
     failed: bool = False
+    # which: the objects that counted and were not reported, with their visible fraction,
+    # and the labels reported that match nothing in the scene
+    missed: list[tuple[str, float]] = field(default_factory=list)
+    false_labels: list[str] = field(default_factory=list)
 
     @property
     def counted(self) -> int:
@@ -105,8 +109,14 @@ def score_scene(labels: Sequence[str], poses: Sequence[Any], truth: dict[str, An
             optional_left.remove(spare[0])
         else:
             score.false_positives += 1
+            score.false_labels.append(label)
     score.false_negatives = len(unmatched)
+    score.missed = _visible(counted[i] for i in unmatched)
     return score
+
+
+def _visible(objects: Iterable[dict[str, Any]]) -> list[tuple[str, float]]:
+    return [(o["label"], float(o["visible_fraction"])) for o in objects]
 
 
 def _pose_errors(reported: np.ndarray, obj: dict[str, Any],
@@ -131,7 +141,7 @@ def _record(score: SceneScore, errors: tuple[float, float, float], diameter: flo
 
 def failed_scene(truth: dict[str, Any], min_visible: float = MIN_VISIBLE) -> SceneScore:
     counted, _ = _countable(truth, min_visible)
-    return SceneScore(false_negatives=len(counted), failed=True)
+    return SceneScore(false_negatives=len(counted), failed=True, missed=_visible(counted))
 
 
 def score_outputs(outputs: dict[str, Any], truth: dict[str, Any]) -> SceneScore:

@@ -63,6 +63,7 @@ from recognition_methods import BaselineMethod, RecognizerMethod
 from recognition_report import (
     detection_time_table,
     keypoint_blending_table,
+    mistakes_listing,
     results_table,
     sparse_dense_table,
     training_time_table,
@@ -78,6 +79,7 @@ MAIN_VARIANTS = {
     "recognizer [blending]": DetectionConfig(blending=True, metafeatures=False),
     "recognizer [blending+mf]": DetectionConfig(blending=True, metafeatures=True),
 }
+ALL_COMPONENTS = "recognizer [blending+mf]"
 # Table 2.6, on the Challenge- and Willow-like splits: (model, query) -> configuration
 SPARSE_DENSE = {(model, query): DetectionConfig(blending=False, verification=False,
                                                 keypoint_models=model == "sparse",
@@ -204,7 +206,10 @@ def run_json(run: MethodRun) -> dict[str, Any]:
                           "values": [list(v) for v in run.sweep.values]},
             "loso": None if loso is None else {**asdict(loso),
                                                "chosen_per_scene": run.loso_values},
-            "mean_step_s_per_scene": run.mean_steps(), "errors": run.errors}
+            "mean_step_s_per_scene": run.mean_steps(), "errors": run.errors,
+            "loso_mistakes": [{"case": case, "missed": score.missed,
+                               "false_labels": score.false_labels}
+                              for case, score in run.loso_mistakes]}
 
 
 def main() -> None:
@@ -270,6 +275,8 @@ def main() -> None:
     ]
     if setup is not None:
         report += recognizer_tables(runs, setup, args)
+        report += [mistakes_listing(runs[split][ALL_COMPONENTS]) for split in runs
+                   if ALL_COMPONENTS in runs[split]]
     for split in ("challenge", "willow"):
         baseline = runs[split][BASELINE].summary
         verdict = ("TOO EASY: make the benchmark harder" if baseline.f_score >= TOO_EASY
@@ -308,7 +315,7 @@ def recognizer_tables(runs: dict[str, dict[str, MethodRun]], setup: RecognizerSe
                      for variant in KEYPOINT_BLENDING for split in ("challenge", "willow")
                      if keypoint_name(variant) in runs[split]})
     timed = {column: runs["challenge"][name] for column, name in (
-        ("dense queries", "recognizer [blending+mf]"),
+        ("dense queries", ALL_COMPONENTS),
         ("keypoint queries", keypoint_name("blending+mf")))
         if name in runs["challenge"]}
     if not timed:

@@ -67,6 +67,27 @@ def results_table(title: str, source_key: str, runs: list[MethodRun]) -> str:
     return "\n".join(lines)
 
 
+def mistakes_listing(run: MethodRun) -> str:
+    """What ``run`` gets wrong at its leave-one-scene-out choice, scene by scene: the
+    objects missed with how much of each was visible, the labels reported falsely."""
+    title = f"What {run.method} gets wrong on the {run.split} split, leave-one-scene-out"
+    mistakes = run.loso_mistakes
+    if run.loso_choices is None:
+        return f"{title}: no leave-one-scene-out choice (fewer than 2 scenes)"
+    if not mistakes:
+        return f"{title}: nothing"
+    lines = [title]
+    for case, score in mistakes:
+        parts = []
+        if score.missed:
+            parts.append("missed " + ", ".join(f"{label} ({visible:.0%} visible)"
+                                               for label, visible in score.missed))
+        if score.false_labels:
+            parts.append("reported but not there " + ", ".join(score.false_labels))
+        lines.append(f"  {case}: {'; '.join(parts)}")
+    return "\n".join(lines)
+
+
 def sparse_dense_table(runs: Mapping[tuple[str, str, str], MethodRun]) -> str:
     """Table 2.6 in the source's layout; ``runs`` by (model, query, split)."""
     lines = ["Table 2.6: sparse (SIFT keypoint) vs dense models and queries, RANSAC scores "

@@ -46,6 +46,7 @@ class MethodRun:
     cpu_seconds: list[float] = field(default_factory=list)   # the process's, all threads
     steps: list[dict[str, float]] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    cases: list[str] = field(default_factory=list)
 
     @property
     def summary(self) -> RecognitionSummary:
@@ -66,6 +67,14 @@ class MethodRun:
         if choices is None:
             return None
         return summarize([row[c] for row, c in zip(self.swept, choices, strict=True)])
+
+    @property
+    def loso_mistakes(self) -> list[tuple[str, SceneScore]]:
+        """The scenes the leave-one-scene-out choice gets wrong, with their scores (which
+        objects were missed, which labels reported falsely)."""
+        return [(case, row[c]) for case, row, c in
+                zip(self.cases, self.swept, self.loso_choices or [], strict=False)
+                if row[c].missed or row[c].false_labels]
 
     @property
     def loso_values(self) -> list[tuple[float, ...]]:
@@ -89,6 +98,7 @@ def run_method(method: Method, split: str, cases: list[Any], progress: bool) -> 
     width = len(method.sweep_spec.values)
     for case in tqdm(cases, desc=f"{method.name} on {split}", unit="scene",
                      disable=not progress, file=sys.stderr):
+        run.cases.append(case.case)
         start, cpu = time.perf_counter(), time.process_time()
         try:
             found = method.detect(case.cloud)

@@ -60,6 +60,31 @@ def test_a_runs_leave_one_scene_out_choice_takes_the_middle_along_every_threshol
     assert run.loso_values == [(0.0, 0.4)] * 3
 
 
+def test_a_run_lists_what_its_leave_one_scene_out_choice_gets_wrong():
+    from recognition_report import mistakes_listing
+    from recognition_runs import MethodRun
+
+    from brass_datasets.recognition_metrics import SceneScore
+
+    sweep = ThresholdSweep.around("ratio_color", (0.2,), 0.6)
+    right, none = SceneScore(true_positives=2), SceneScore(false_negatives=2)
+    missed = SceneScore(true_positives=1, false_negatives=1, missed=[("scissors", 0.2)])
+    extra = SceneScore(true_positives=2, false_positives=1, false_labels=["black_marker"])
+    # every scene's others find more at 0.2, so each scene is scored there
+    run = MethodRun("all", "willow", sweep, cases=["s0", "s1", "s2"],
+                    swept=[[right, none], [missed, none], [extra, none]])
+    assert run.loso_values == [(0.2,)] * 3
+    assert [case for case, _ in run.loso_mistakes] == ["s1", "s2"]
+    assert mistakes_listing(run).splitlines() == [
+        "What all gets wrong on the willow split, leave-one-scene-out",
+        "  s1: missed scissors (20% visible)",
+        "  s2: reported but not there black_marker"]
+    clean = MethodRun("all", "willow", sweep, cases=["s0", "s1"], swept=[[right, none]] * 2)
+    assert mistakes_listing(clean).endswith(": nothing")
+    single = MethodRun("all", "willow", sweep, cases=["s0"], swept=[[right, none]])
+    assert "fewer than 2 scenes" in mistakes_listing(single)
+
+
 def test_a_product_of_sweeps_over_one_parameter_is_refused():
     sweep = ThresholdSweep.around("ratio_color", (0.4,), 0.6)
     with pytest.raises(ValueError, match="distinct parameters"):

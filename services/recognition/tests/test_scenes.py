@@ -215,8 +215,12 @@ def test_metrics_count_hits_false_alarms_misses_and_pose() -> None:
     score = score_scene(["a", "c", "d"], [at(0.05), at(0.6), at(0.9)], truth)
     assert (score.true_positives, score.false_positives, score.false_negatives) == (1, 1, 1)
     assert score.pose_correct == 0 and score.translation_error[0] == pytest.approx(0.05)
+    # which: b missed (80 % visible; c under 10 % is optional, not missed), d reported falsely
+    assert score.missed == [("b", 0.8)] and score.false_labels == ["d"]
     good = score_scene(["b", "a"], [at(0.3), at(0.001)], truth)
     assert (good.true_positives, good.false_positives, good.pose_correct) == (2, 0, 2)
+    assert good.missed == [] and good.false_labels == []
+    assert failed_scene(truth).missed == [("a", 1.0), ("b", 0.8)]
     summary = summarize([score, good, failed_scene(truth)])
     assert (summary.true_positives, summary.false_positives, summary.false_negatives) == (
         3, 1, 1 + 0 + 2)
