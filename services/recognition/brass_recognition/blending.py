@@ -16,7 +16,7 @@ threshold is chosen on.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -46,6 +46,12 @@ class ClusterEvidence:
     saturation: float
     gradient_fraction: float
     visible_ratio: np.ndarray  # (n,)
+
+    def only(self, keep: np.ndarray) -> ClusterEvidence:
+        """The evidence of the candidates ``keep`` selects (a boolean mask): the cluster's
+        own numbers stay, and "ranked first" is then among these alone."""
+        return replace(self, objects=self.objects[keep], raw=self.raw[keep],
+                       visible_ratio=self.visible_ratio[keep])
 
 
 def score_matrix(e: ClusterEvidence) -> np.ndarray:

@@ -133,6 +133,12 @@ class DetectionConfig:
     # points agreeing, 0.68 with this (true markers 0.89-0.98)
     consistency_table_height_m: float = 0.006
     one_per_instance: bool = True     # each library model is one physical object
+    # a cluster's declared object whose pose the observed depth contradicts leaves its
+    # candidates, and the best of the rest may be declared instead (with the explained
+    # check on), up to this many declarations per cluster: a wrong object's pose that won
+    # every "ranked first" metafeature (a clamp's 39 SIFT verifications against a glue
+    # stick's 29) hid the right object, whose pose the depth fully supports
+    declarations_per_cluster: int = 3
     # the other way round: of the declared object's cluster points where its posed model
     # stands (the model's footprint on the table dilated by explained_footprint_m), the
     # share within explained_distance_m of the model's surface must reach this. An imposter

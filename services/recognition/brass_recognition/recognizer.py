@@ -242,9 +242,15 @@ class Recognizer:
 
     # -- declaring -----------------------------------------------------------------------
 
-    def decide(self, scores: ClusterScores) -> tuple[int, float] | None:
-        """Row of the declared object in ``scores`` and its score, or None."""
+    def decide(self, scores: ClusterScores, candidates: np.ndarray | None = None
+               ) -> tuple[int, float] | None:
+        """Row of the declared object in ``scores`` and its score, or None; with
+        ``candidates`` (a boolean mask of the rows) among those alone."""
         e, cfg = scores.evidence, self.config
+        if candidates is not None:
+            rows = np.flatnonzero(candidates)
+            decision = self.decide(replace(scores, evidence=e.only(candidates)))
+            return None if decision is None else (int(rows[decision[0]]), decision[1])
         if len(e.objects) == 0:
             return None
         if cfg.blending and self.library.blending is not None:
@@ -312,7 +318,7 @@ class Recognizer:
             accepted += self._detect_clusters(scene, rest, times, table.plane)
         if self.config.scene_consistency:
             start = time.perf_counter()
-            accepted = self._consistent(scene, accepted)
+            accepted = self._consistent(accepted)
             times.add("Scene consistency", start)
         return [Detection(self.library.objects[h.obj].label, h.pose, h.score)
                 for h in accepted]
@@ -335,20 +341,55 @@ class Recognizer:
         for mask in masks:
             scores = self.score_cluster(scene.rgb, scene.xyz, mask, scene.camera, times=times,
                                         table=table)
+            hypothesis = self._declare(scene, scores, mask, times)
+            if hypothesis is not None:
+                found.append(hypothesis)
+        return found
+
+    def _declare(self, scene: SceneArrays, scores: ClusterScores, mask: np.ndarray,
+                 times: StepTimes) -> _Hypothesis | None:
+        """The cluster's declared object, its pose refined; with scene consistency, one the
+        observed depth supports and whose model explains the cluster (Section 2.2.4.5).
+        A declared pose the depth contradicts says the pose is wrong, not that the cluster
+        holds no library object: that object is no longer a candidate and the decision is
+        made again among the rest (``declarations_per_cluster`` times at most), where the
+        explained check is on to judge what comes next. A pose the depth supports whose
+        model leaves the cluster unexplained is an imposter's sign, and ends the cluster."""
+        cfg, e = self.config, scores.evidence
+        candidates = np.ones(len(e.objects), bool)
+        again = cfg.scene_consistency and cfg.explained_min_fraction > 0
+        for _ in range(cfg.declarations_per_cluster if again else 1):
             start = time.perf_counter()
-            decision = self.decide(scores)
+            decision = self.decide(scores, candidates)
             times.add("Declaration (rules or blending)", start)
             if decision is None:
-                continue
+                return None
             row, score = decision
-            e = scores.evidence
             obj, pose = int(e.objects[row]), scores.poses[row]
-            if self.config.refine_pose:
+            if cfg.refine_pose:
                 start = time.perf_counter()
                 pose = self.refine_pose(scene, obj, pose, mask)
                 times.add("Pose refinement (ICP)", start)
-            found.append(_Hypothesis(obj, pose, score, float(e.raw[row, 1:].sum()), mask))
-        return found
+            hypothesis = _Hypothesis(obj, pose, score, float(e.raw[row, 1:].sum()), mask)
+            if not cfg.scene_consistency:
+                return hypothesis
+            start = time.perf_counter()
+            supported = self.supported(scene, obj, pose) >= cfg.consistency_min_fraction
+            holds = supported and self._explains(scene, hypothesis)
+            times.add("Scene consistency", start)
+            if holds:
+                return hypothesis
+            if supported:
+                return None
+            candidates[row] = False
+        return None
+
+    def _explains(self, scene: SceneArrays, h: _Hypothesis) -> bool:
+        """Whether ``h``'s model explains its cluster where it stands (always, with the
+        explained check off)."""
+        cfg = self.config
+        return (cfg.explained_min_fraction <= 0
+                or self.explained(scene, h.obj, h.pose, h.mask) >= cfg.explained_min_fraction)
 
     def refine_pose(self, scene: SceneArrays, obj: int, pose: np.ndarray,
                     mask: np.ndarray) -> np.ndarray:
@@ -383,19 +424,14 @@ class Recognizer:
             left[rows[outside], cols[outside]] = True
         return cluster_pixels(scene.xyz, left, self.config, min_points)
 
-    def _consistent(self, scene: SceneArrays, accepted: list[_Hypothesis]) -> list[_Hypothesis]:
-        """Hypotheses the observed depth supports, best verified first; a second one of the
-        same object is dropped when it overlaps the first or, with ``one_per_instance``,
-        anywhere: a library model is one physical object (a lookalike imposter, the blue
-        marker taken for the black one, is the usual second)."""
+    def _consistent(self, accepted: list[_Hypothesis]) -> list[_Hypothesis]:
+        """The declared hypotheses (each already one the observed depth supports, by
+        ``_declare``), best verified first; a second one of the same object is dropped when
+        it overlaps the first or, with ``one_per_instance``, anywhere: a library model is
+        one physical object (a lookalike imposter, the blue marker taken for the black one,
+        is the usual second)."""
         kept: list[_Hypothesis] = []
-        cfg = self.config
         for h in sorted(accepted, key=lambda h: -h.verification):
-            if self.supported(scene, h.obj, h.pose) < cfg.consistency_min_fraction:
-                continue
-            if (cfg.explained_min_fraction > 0
-                    and self.explained(scene, h.obj, h.pose, h.mask) < cfg.explained_min_fraction):
-                continue
             if any(k.obj == h.obj and self._same_place(k, h) for k in kept):
                 continue
             kept.append(h)

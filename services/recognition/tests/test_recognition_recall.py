@@ -14,6 +14,7 @@ from brass_recognition.model import Blending
 from brass_recognition.queries import cluster_queries
 from brass_recognition.recognizer import ClusterScores, Recognizer, _Hypothesis
 from brass_recognition.segmentation import cluster_pixels, find_table, object_pixels
+from brass_recognition.timing import StepTimes
 
 from .test_recognition_errors import black_table_scene, tiny_library
 
@@ -138,15 +139,52 @@ def test_a_dimly_lit_surface_keeps_its_sift_queries():
 
 
 def test_a_library_object_is_reported_once_per_scene():
-    # the blue marker imposter taken for the black marker beside the real one; the cluster
-    # is the whole table, which neither explains (that check is off here)
-    recognizer = Recognizer(tiny_library(), config=DetectionConfig(
-        blending=False, explained_min_fraction=0.0))
-    scene = black_table_scene(0.6)
+    # the blue marker imposter taken for the black marker beside the real one
+    recognizer = Recognizer(tiny_library(), config=DetectionConfig(blending=False))
     mask = np.ones((48, 64), bool)
     real, lookalike = np.eye(4), np.eye(4)
     real[:3, 3] = [-0.1, 0.0, 0.63]
     lookalike[:3, 3] = [0.1, 0.0, 0.63]        # two diameters away
-    kept = recognizer._consistent(scene, [_Hypothesis(0, lookalike, 20, 30, mask),
-                                          _Hypothesis(0, real, 40, 90, mask)])
+    kept = recognizer._consistent([_Hypothesis(0, lookalike, 20, 30, mask),
+                                   _Hypothesis(0, real, 40, 90, mask)])
     assert [h.pose[0, 3] for h in kept] == [-0.1]
+
+
+def test_a_declared_pose_the_depth_contradicts_makes_way_for_the_next_candidate():
+    # willow_0009 of the bench: a clamp's pose collects the most RANSAC inliers on a glue
+    # stick and so ranks first, but the observed depth contradicts it; the glue stick's
+    # pose, which the depth supports, scores below the threshold only while the clamp is
+    # there to rank first
+    raw = [[60.0, 50.0, 30.0, 5.0], [50.0, 40.0, 36.0, 40.0]]
+    e = ClusterEvidence(np.arange(2), np.asarray(raw), np.array([100.0, 40.0, 50.0]), 0.3,
+                        0.2, np.ones(2))
+    poses = np.tile(np.eye(4), (2, 1, 1))
+    poses[1, 0, 3] = 0.05
+    scores = ClusterScores(None, e, poses)  # type: ignore[arg-type]
+    weights = np.zeros((8, 5))
+    weights[4, 4] = 1.0        # ranked first by RANSAC inliers, times the relative s^NN
+    weights[0, 2] = 0.5        # and half the colour score
+    library = tiny_library()
+    library.blending = Blending({"metafeatures": weights.ravel().tolist()},
+                                {"metafeatures": 0.5})
+    scene, mask = black_table_scene(0.6), np.ones((48, 64), bool)
+
+    def declared(clamp_supported: float = 0.4, clamp_explained: float = 1.0,
+                 **settings: float) -> int | None:
+        recognizer = Recognizer(library, config=DetectionConfig(refine_pose=False, **settings))
+        recognizer.supported = (  # type: ignore[method-assign]
+            lambda scene, obj, pose: clamp_supported if obj == 0 else 1.0)
+        recognizer.explained = (  # type: ignore[method-assign]
+            lambda scene, obj, pose, mask: clamp_explained if obj == 0 else 1.0)
+        found = recognizer._declare(scene, scores, mask, StepTimes())
+        return None if found is None else found.obj
+
+    assert Recognizer(library, config=DetectionConfig()).decide(scores) == (0, 1.375)
+    assert declared() == 1
+    assert declared(declarations_per_cluster=1) is None      # one declaration: nothing
+    assert declared(consistency_min_fraction=0.3) == 0       # the clamp's pose holds there
+    assert declared(consistency_min_fraction=1.1) is None    # neither holds
+    # without the explained check nothing judges what would come next
+    assert declared(explained_min_fraction=0.0) is None
+    # a pose the depth supports that leaves the cluster unexplained: an imposter's sign
+    assert declared(clamp_supported=1.0, clamp_explained=0.5) is None

@@ -255,32 +255,33 @@ def test_the_consistency_check_drops_a_hypothesis_that_explains_too_little_of_it
     pose[:3, 3] = (0.0, 0.0, 0.6 - 0.02)
     scene, mask = scene_of_points(transform(pose, box_surface(1500, 6)))
     hypothesis = _Hypothesis(0, pose, 1.0, 1.0, mask)
-    scores = {"supported": 1.0, "explained": 0.8}
     for strict, kept in ((0.0, 1), (0.75, 1), (0.85, 0)):
         recognizer = Recognizer(box_library(), config=DetectionConfig(
             blending=False, explained_min_fraction=strict))
-        recognizer.supported = lambda *args: scores["supported"]  # type: ignore[method-assign]
-        recognizer.explained = lambda *args: scores["explained"]  # type: ignore[method-assign]
-        assert len(recognizer._consistent(scene, [hypothesis])) == kept
+        recognizer.explained = lambda *args: 0.8  # type: ignore[method-assign]
+        assert recognizer._explains(scene, hypothesis) == bool(kept)
 
 
-def test_detection_hands_its_table_to_refinement_and_the_consistency_check(monkeypatch):
+def test_detection_hands_its_table_to_the_declarations(monkeypatch):
+    # a cluster's declaration refines its pose and checks it against the scene's depth,
+    # both of which need the table
     import brass
 
     from .test_recognition_errors import table_cloud
 
     seen: list[object] = []
-    for name in ("_detect_clusters", "_consistent"):     # the first refines declared poses
-        def spy(self, scene, *args, _original=getattr(Recognizer, name)):  # type: ignore[no-untyped-def]
-            seen.append(scene.table)
-            return _original(self, scene, *args)
+    original = Recognizer._detect_clusters
 
-        monkeypatch.setattr(Recognizer, name, spy)
+    def spy(self, scene, *args):  # type: ignore[no-untyped-def]
+        seen.append(scene.table)
+        return original(self, scene, *args)
+
+    monkeypatch.setattr(Recognizer, "_detect_clusters", spy)
     recognizer = Recognizer(plate_library(), config=DetectionConfig(blending=False))
     cloud = brass.PointCloud(table_cloud(), rgb=np.zeros((48, 64, 3), np.uint8), intrinsics=K,
                              gravity=[0.0, 0.0, 1.0])
     assert recognizer.detect(cloud) == []
-    assert len(seen) == 2 and all(isinstance(table, Plane) for table in seen)
+    assert len(seen) == 1 and all(isinstance(table, Plane) for table in seen)
     for table in seen:                                     # the table 0.6 m away, normal up
         assert abs(table.distance(np.array([0.0, 0.0, 0.59])) - 0.01) < 1e-3
 
